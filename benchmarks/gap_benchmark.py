@@ -25,6 +25,11 @@ QUICK = dict(systems="pendulum", cases=4, duration=12.0)
 
 
 def main(argv=None) -> int:
+    import faulthandler
+    import signal
+
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 <pid>` prints every thread's stack to stderr (hang diagnosis)
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     ap = B.build_parser(argparse.ArgumentParser(prog="benchmarks.gap_benchmark", description=__doc__.split("\n")[0]))
     ap.set_defaults(out="benchmarks/results/gap_benchmark")
     ap.add_argument("--quick", action="store_true", help="pendulum, 4 cases, 12 s logs")

@@ -17,8 +17,12 @@ The curated public API: the shared result types here, and one submodule per meth
 
 Heavy subpackages (``envs``, ``dynamics``, ``gap``, ``parallel``) are imported on first use.
 """
-from ddc import costs, ddp, models, nn, optim, rollout, shooting, smoothing
-from ddc._types import Status, Trajectory
+from ddc import _xla_flags
+
+_xla_flags.apply()
+
+from ddc import costs, ddp, models, nn, optim, rollout, shooting, smoothing  # noqa: E402
+from ddc._types import Status, Trajectory  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["Status", "Trajectory", "costs", "ddp", "models", "nn", "optim", "rollout", "shooting", "smoothing",

@@ -207,7 +207,8 @@ class DDPResult(NamedTuple):
     iterate, entry ``i`` the iterate after iteration ``i``; entries past ``n_iter`` are NaN.
 
     X ``[T+1,nx]``, U ``[T,nu]``: the final nominal (for RDDP, rolled out with the smoothed
-      dynamics ``f_ε``). K ``[T,nu,nx]``, k ``[T,nu]``: gains of the last backward pass, at (X, U).
+      dynamics ``f_ε``; where ``f_ε`` turned non-finite, status ``NONFINITE``, U is the last
+      finite iterate and X its rollout under the unsmoothed ``f``). K ``[T,nu,nx]``, k ``[T,nu]``: gains of the last backward pass, at (X, U).
     cost: ``J(X, U)`` of the solved problem (RDDP: under the last noise samples).
     true_cost: ``J`` of ``U`` rolled out open-loop with the unsmoothed ``f`` (== cost otherwise).
     qu_norm: final ``‖Q_u‖_∞`` (projected on the box). V_x ``[T+1,nx]``, V_xx ``[T+1,nx,nx]``:
@@ -558,7 +559,11 @@ class _Solver:
                 Xr, Ur, Jr = jax.vmap(lambda KK: self.rollout(data, X, U, zeros_k, KK, 0.0, keys, sig))(
                     jnp.stack([bw.K, zeros_K]))
                 i = jnp.argmin(jnp.where(jnp.isfinite(Jr), Jr, jnp.inf))
-                X, U, J = Xr[i], Ur[i], Jr[i]
+                # Both re-rolls non-finite (f_ε NaN under the new samples, e.g. MJX through a
+                # contact): keep the accepted iterate. Its rolled-out U would be NaN, since
+                # U + K (x - X) is NaN once x is, even for K = 0. derivs are then taken at it.
+                keep = jnp.isfinite(Jr[i])
+                X, U, J = (jnp.where(keep, a, b) for a, b in ((Xr[i], X), (Ur[i], U), (Jr[i], J)))
                 derivs = self.derivatives(data, X, U, keys, sig)
             else:
                 derivs = lax.cond(accepted | first, lambda: self.derivatives(data, X, U, keys, sig),
@@ -579,9 +584,15 @@ class _Solver:
         st = lax.while_loop(cond, body, st0)
         status = jnp.where(st.status == Status.NOT_STARTED, Status.MAX_ITER, st.status).astype(jnp.int32)
         qu = self.qu_norm(st.bw, data, st.U)
-        tc = true_cost(st.U) if smooth else st.J
+        X_out = st.X
+        if smooth:
+            Xt, _, tc = self.rollout(data, X_dummy, st.U, zeros_k, zeros_K, 0.0, self.keys(key, 0), None,
+                                     smoothed=False, feedback=False)
+            X_out = jnp.where(jnp.all(jnp.isfinite(st.X)), st.X, Xt)  # f_ε went NaN: give f's rollout of U
+        else:
+            tc = st.J
         h = st.hist
-        return DDPResult(st.X, st.U, st.bw.K, st.bw.k, st.J, tc, qu, st.bw.Vx, st.bw.Vxx,
+        return DDPResult(X_out, st.U, st.bw.K, st.bw.k, st.J, tc, qu, st.bw.Vx, st.bw.Vxx,
                          h[0], h[1], h[2], h[3], h[4], h[5], st.it, status)
 
 

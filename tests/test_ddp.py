@@ -274,6 +274,29 @@ def test_rddp_escapes_deadzone_where_ilqr_is_stuck():
     assert np.isnan(np.asarray(r.eps_history)[n + 1:]).all()
 
 
+def nan_dz_dyn(x, u, p):
+    """The deadzone plant, NaN where |u| > 1.6 (as MJX can be through a contact)."""
+    return jnp.where(jnp.abs(u[0]) > 1.6, jnp.nan, dz_dyn(x, u, p))
+
+
+@pytest.mark.parametrize("eps_init", [0.5, 1.0])
+def test_rddp_returns_finite_iterate_when_smoothed_dynamics_turn_nan(eps_init):
+    """Noise pushes some samples of u + εZ past 1.6, so f_ε turns NaN: during the iterations
+    (ε = 0.5; re-rolls under fresh samples) or already at U0 (ε = 1). The result must still hold
+    the last finite controls and a finite trajectory (a NaN U once came back with status 2)."""
+    cfg = ddp.DDPConfig(max_iter=60, smoothing=ddp.SmoothingConfig(
+        num_samples=4, estimator="first_order", max_level_iter=20,
+        schedule=sm.AdaptiveSchedule(eps_init=eps_init, eps_min=1 / 64, alpha_init=1e-1, alpha_min=1e-1 / 64)))
+    prob = ddp.Problem(nan_dz_dyn, dz_cost, dz_term, T_D)
+    for s in range(3):
+        r = ddp.solve(prob, DZ_DATA, jnp.zeros((T_D, 1)), cfg, key=jax.random.PRNGKey(s))
+        assert np.isfinite(np.asarray(r.U)).all() and np.isfinite(np.asarray(r.X)).all(), int(r.status)
+        if eps_init == 1.0:  # NaN at the start: nothing to improve on, reported as such
+            assert int(r.status) == Status.NONFINITE and int(r.n_iter) == 0
+            assert np.isfinite(float(r.true_cost))
+            np.testing.assert_array_equal(np.asarray(r.U), 0.0)
+
+
 # ----------------------------------------------------------------------------- bad input
 def test_bad_input():
     data = ddp.ProblemData(jnp.asarray(X0), lq_params())

@@ -1046,14 +1046,27 @@ def _meta() -> dict:
             "cpu_count": os.cpu_count(), "platform": jax.default_backend()}
 
 
+def resolve_asset_path(path) -> str:
+    """A case's model path, also when the case folder moved to another checkout: an absolute path
+    that no longer exists is looked up under this checkout's ``assets/`` by its part after
+    ``assets/``; anything else is returned unchanged (and fails loudly where it is opened)."""
+    p = Path(path)
+    if p.exists() or "assets" not in p.parts:
+        return str(p)
+    i = len(p.parts) - 1 - p.parts[::-1].index("assets")
+    alt = ROOT.joinpath("assets", *p.parts[i + 1:])
+    return str(alt) if alt.exists() else str(p)
+
+
 def default_diagnose(case: Mapping, out_dir: Path, options: Mapping):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
     ``diagnosis.json`` next to the case. ``options``: ``DiagnoseConfig`` fields."""
     from ddc import gap
 
     cfg = gap.DiagnoseConfig(**{"progress": False, **dict(options)})
-    logs = [gap.load_log(p, model=case["model"], mapping=case.get("mapping") or None) for p in case["logs"]]
-    diag = gap.diagnose(case["model"], logs, cfg)
+    model = resolve_asset_path(case["model"])
+    logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
+    diag = gap.diagnose(model, logs, cfg)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "diagnosis.json").write_text(json.dumps(diag.data, indent=1, default=str))
@@ -1079,8 +1092,19 @@ def _load_json(p: Path, default):
 def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, duration: float | None = None,
                   config: P.PlantConfig = P.PlantConfig(), diagnose: Callable | None = None,
                   diagnose_options: Mapping | None = None, generate_only: bool = False,
-                  chunk: int = 4, progress: bool = True) -> dict:
-    """Plan, generate, diagnose (resumable) and score; returns the results dict."""
+                  chunk: int = 4, progress: bool = True, shard: tuple[int, int] | None = None,
+                  only: Sequence[str] | None = None) -> dict:
+    """Plan, generate, diagnose (resumable) and score; returns the results dict.
+
+    ``shard = (k, n)``: diagnose only the cases at plan positions ``k, k+n, ...`` (``0 <= k < n``),
+    so that ``n`` independent processes can share one output folder (each case writes its own
+    ``predictions/<id>.json``); ``only``: diagnose just these case ids. Scoring covers whatever
+    predictions exist at the end (the report states ``n`` per system).
+    """
+    if shard is not None:
+        k, n = (int(v) for v in shard)
+        if not (n >= 1 and 0 <= k < n):
+            raise ValueError(f"shard must be (k, n) with 0 <= k < n, got {shard!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(systems, n_cases, seed)
@@ -1121,6 +1145,14 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     pred_dir.mkdir(exist_ok=True)
     specs = [s for s in specs if "generation_error" not in labels[s.case_id]]
     pending = [s for s in specs if not (pred_dir / f"{s.case_id}.json").exists()]
+    if only:
+        unknown = sorted(set(only) - {s.case_id for s in specs})
+        if unknown:
+            raise ValueError(f"unknown case ids {unknown}; planned: {[s.case_id for s in specs][:5]}...")
+        pending = [s for s in pending if s.case_id in set(only)]
+    if shard is not None:  # by position in the plan, so a shard's share never depends on timing
+        mine = {s.case_id for s in specs[shard[0]::shard[1]]}
+        pending = [s for s in pending if s.case_id in mine]
     it = tqdm(pending, desc="diagnose", disable=not progress) if tqdm else pending
     for s in it:
         case = json.loads((out / "cases" / s.case_id / "case.json").read_text())
@@ -1156,7 +1188,22 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--generate-only", action="store_true", help="write logs + labels, do not diagnose")
     ap.add_argument("--substeps", type=int, default=PlantConfig_default("substeps"))
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--only", default=None, metavar="ID,ID", help="diagnose only these case ids")
+    ap.add_argument("--shard", default=None, metavar="K/N",
+                    help="diagnose only every N-th pending case starting at K (parallel processes, one folder)")
     return ap
+
+
+def _parse_shard(text):
+    if not text:
+        return None
+    try:
+        k, n = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise SystemExit(f"--shard expects K/N (e.g. 0/4), got {text!r}") from None
+    if not (n >= 1 and 0 <= k < n):
+        raise SystemExit(f"--shard expects 0 <= K < N, got {text!r}")
+    return (k, n)
 
 
 def PlantConfig_default(name):
@@ -1174,7 +1221,8 @@ def main(args=None) -> int:
     cfg = dataclasses.replace(P.PlantConfig(), substeps=int(getattr(args, "substeps", P.PlantConfig().substeps)))
     res = run_benchmark(systems, int(args.cases), int(args.seed), args.out, duration=getattr(args, "duration", None),
                         config=cfg, generate_only=bool(getattr(args, "generate_only", False)),
-                        progress=not getattr(args, "no_progress", False))
+                        progress=not getattr(args, "no_progress", False), shard=_parse_shard(getattr(args, "shard", None)),
+                        only=[c for c in str(getattr(args, "only", "") or "").split(",") if c])
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:

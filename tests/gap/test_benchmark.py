@@ -136,6 +136,39 @@ def test_run_benchmark_resumes_and_writes_reports(tmp_path):
     assert r2["single"] == r["single"]
 
 
+def test_shards_and_only_partition_the_pending_cases(tmp_path):
+    seen = {}
+
+    def fake(case, out_dir, options):
+        seen.setdefault(tag, []).append(case["case_id"])
+        return {"best_effect": "none", "verdict": "none", "ranking": []}
+
+    B.run_benchmark(["pendulum"], 5, 2, tmp_path, duration=1.0, generate_only=True, progress=False)
+    ids = [s.case_id for s in B.plan(["pendulum"], 5, 2)]
+    tag = "only"
+    B.run_benchmark(["pendulum"], 5, 2, tmp_path, duration=1.0, diagnose=fake, progress=False, only=[ids[3]])
+    assert seen["only"] == [ids[3]]
+    for k in range(2):  # two "processes" on one folder: disjoint, and together all the rest
+        tag = f"shard{k}"
+        r = B.run_benchmark(["pendulum"], 5, 2, tmp_path, duration=1.0, diagnose=fake, progress=False, shard=(k, 2))
+    assert sorted(seen["shard0"] + seen["shard1"]) == sorted(set(ids) - {ids[3]})
+    assert not set(seen["shard0"]) & set(seen["shard1"])
+    assert r["n_predicted"] == 5
+    with pytest.raises(ValueError, match="unknown case ids"):
+        B.run_benchmark(["pendulum"], 5, 2, tmp_path, diagnose=fake, progress=False, only=["cartpole-0-000"])
+    with pytest.raises(ValueError, match="shard"):
+        B.run_benchmark(["pendulum"], 5, 2, tmp_path, diagnose=fake, progress=False, shard=(2, 2))
+    with pytest.raises(SystemExit, match="K/N"):
+        B._parse_shard("1of2")
+
+
+def test_moved_case_finds_its_model_under_this_checkout(tmp_path):
+    moved = "/elsewhere/old-checkout/assets/pendulum.xml"
+    assert B.resolve_asset_path(moved) == str(B.ROOT / "assets" / "pendulum.xml")
+    missing = str(tmp_path / "nowhere.xml")
+    assert B.resolve_asset_path(missing) == missing  # not an asset: unchanged, fails where opened
+
+
 def test_to_prediction_reads_the_diagnosis_json():
     # the layout of ddc.gap.diagnose's Diagnosis.data (diagnosis.json)
     raw = {"best_effect": "joint_coulomb_friction", "explainable_fraction": 0.9,
