@@ -48,6 +48,11 @@ class Config:
     max_iter: int = 80
     max_level_iter: int = 8
     ddp_max_iter: int = 80
+    # MJX's Jacobians of this step are NaN in every entry (jacfwd and jacrev, resting in contact
+    # and, with opt.iterations = 1, also in the air; cf. MJX issues #1349/#1517), so RDDP here
+    # is derivative-free: zero-order estimator in u, central differences of f_ε in x.
+    estimator: str = "zero_order"
+    x_jacobian: str = "finite_difference"
     tasks: tuple = ("lift", "slide")
     methods: tuple = ("ddp", "rddp_fixed", "rddp_adaptive")
 
@@ -87,10 +92,12 @@ def methods(cfg: Config) -> dict:
     all_ = {
         "ddp": ddp.DDPConfig(method="ilqr", max_iter=cfg.ddp_max_iter),
         "rddp_fixed": C.rddp_config(M=cfg.M, eps_init=cfg.eps_fixed, alpha_min=cfg.alpha_min, max_iter=cfg.max_iter,
-                                    fixed=True, noise_scale=NOISE_SCALE),
+                                    fixed=True, noise_scale=NOISE_SCALE, estimator=cfg.estimator,
+                                    x_jacobian=cfg.x_jacobian),
         "rddp_adaptive": C.rddp_config(M=cfg.M, eps_init=cfg.eps_init, eps_min=cfg.eps_min, alpha_init=cfg.alpha_init,
                                        alpha_min=cfg.alpha_min, max_iter=cfg.max_iter,
-                                       max_level_iter=cfg.max_level_iter, noise_scale=NOISE_SCALE),
+                                       max_level_iter=cfg.max_level_iter, noise_scale=NOISE_SCALE,
+                                       estimator=cfg.estimator, x_jacobian=cfg.x_jacobian),
     }
     return {k: all_[k] for k in cfg.methods}
 
@@ -111,11 +118,17 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     ap.add_argument("--tasks", default=None, help="comma list of lift,slide (default: config)")
     ap.add_argument("--methods", default=None, help="comma list of ddp,rddp_fixed,rddp_adaptive (default: config)")
+    ap.add_argument("--M", type=int, default=None, help="samples per step (default: config)")
+    ap.add_argument("--eps-init", type=float, default=None, help="initial noise [N] (default: config)")
     args = ap.parse_args(argv)
     jax = C.setup_jax(args.platform)
     cfg = QUICK if args.quick else Config()
     if args.methods:
         cfg = replace(cfg, methods=tuple(args.methods.split(",")))
+    if args.M is not None:
+        cfg = replace(cfg, M=args.M)
+    if args.eps_init is not None:
+        cfg = replace(cfg, eps_init=args.eps_init)
     tasks = tuple(args.tasks.split(",")) if args.tasks else cfg.tasks
     t0 = time.time()
     all_runs, rows, figs, claims = {}, [], [], {}
@@ -130,9 +143,12 @@ def main(argv=None) -> int:
         all_runs[task], rows = runs, rows + r
         figs.append(str(C.plot_convergence(runs, f"{args.out}/convergence_{task}.png",
                                            f"cube {task}: N={cfg.N}, dt={env.dt}, M={cfg.M}")))
-        claims[task] = {"ddp_does_not_move": runs["ddp"]["max_disp_xy"] < 1e-3 and runs["ddp"]["max_height"] < 0.051,
-                        "ddp_qu0": runs["ddp"]["history"]["qu_norm"][0],
-                        "rddp_reaches_target": runs["rddp_adaptive"]["success"]}
+        claims[task] = {}
+        if "ddp" in runs:
+            claims[task]["ddp_does_not_move"] = runs["ddp"]["max_disp_xy"] < 1e-3 and runs["ddp"]["max_height"] < 0.051
+            claims[task]["ddp_qu0"] = runs["ddp"]["history"]["qu_norm"][0]
+        if "rddp_adaptive" in runs:
+            claims[task]["rddp_reaches_target"] = runs["rddp_adaptive"]["success"]
         print(f"[cube_{task}] claims: {claims[task]}", flush=True)
         # written after every task, so a crash later keeps the finished ones
         C.write_results(args.out, NAME, {"quick": args.quick, "config": asdict(cfg), "runs": all_runs, "table": rows,

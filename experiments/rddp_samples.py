@@ -13,6 +13,7 @@ Run: ``python -m experiments.rddp_samples [--quick] [--Ms 1,2,4,8,16,32] [--seed
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import asdict, replace
@@ -33,6 +34,7 @@ def main(argv=None) -> int:
     ap.add_argument("--Ms", default=None, help="comma list of M (default 1,2,4,8,16,32; quick: 2,4)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per M (default 8; quick: 2)")
     ap.add_argument("--batched", action="store_true", help="ddp.solve_many over the seeds (GPU)")
+    ap.add_argument("--resume", action="store_true", help="keep the other M of an earlier results.json (same setup)")
     args = ap.parse_args(argv)
     jax = C.setup_jax(args.platform)
     import jax.numpy as jnp
@@ -49,6 +51,15 @@ def main(argv=None) -> int:
     ev = S.evaluator(base, tip, env.mj_model.nq)
     U0 = jnp.zeros((base.N, 1))
     per_M, rows = {}, []
+    prev = Path(args.out) / "results.json"
+    if args.resume and prev.exists():  # keep the other M of an earlier run with the same setup
+        old = json.loads(prev.read_text())
+        if old.get("quick") == args.quick and old.get("seeds") == n_seeds and old.get("config") == json.loads(json.dumps(asdict(base))):
+            per_M = {k: v for k, v in old["per_M"].items() if int(k) not in Ms}
+            rows = [r for r in old.get("table", []) if int(r["method"].split("M=")[1]) not in Ms]
+            print(f"resumed M = {sorted(int(k) for k in per_M)} from {prev}", flush=True)
+        else:
+            print(f"not resuming: {prev} has another setup", flush=True)
     for M in Ms:
         cfg = replace(base, M=M)
         rcfg = S.methods(cfg)["rddp_adaptive"]
@@ -87,6 +98,7 @@ def main(argv=None) -> int:
                "median_env_steps": float(np.median([r["env_steps"] for r in runs])),
                "median_wall_s_per_solve": float(np.median(walls)) if walls else None, "runs": runs}
         per_M[str(M)] = agg
+        per_M = dict(sorted(per_M.items(), key=lambda kv: int(kv[0])))
         print(f"M={M}: success {agg['success_rate']:.2f}, median true cost {agg['median_true_cost']:.4g}, "
               f"median iters {agg['median_iters']:.0f}, median env steps {agg['median_env_steps']:.3g}", flush=True)
         rows.append({"task": "pendulum_swingup (M sweep)", "method": f"rddp_adaptive M={M}",
@@ -95,10 +107,11 @@ def main(argv=None) -> int:
                      "status": "median over seeds", "true_cost": agg["median_true_cost"],
                      "samples_formula": agg["median_samples_formula"], "env_steps": agg["median_env_steps"],
                      "wall_s": agg["median_wall_s_per_solve"]})
+        rows.sort(key=lambda r: int(r["method"].split("M=")[1]))
         # written after every M, so an interrupted sweep keeps the finished values
         figs = [plot(per_M, f"{args.out}/quality_vs_M.png")]
         C.write_results(args.out, NAME, {"quick": args.quick, "config": asdict(base), "Ms": list(Ms), "seeds": n_seeds,
-                                         "Ms_done": [int(k) for k in per_M], "batched": args.batched, "per_M": per_M,
+                                         "Ms_done": sorted(int(k) for k in per_M), "batched": args.batched, "per_M": per_M,
                                          "table": rows, "figures": figs, "wall_s": time.time() - t0},
                         docs=not args.no_docs)
     return 0
