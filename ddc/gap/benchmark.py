@@ -161,7 +161,9 @@ def _systems() -> dict[str, System]:
                 "stribeck_friction": ("spin_rl", "spin_rr", "rl_axle", "rr_axle")},
         excitation="car")
     S["spot"] = System(
-        "spot", ("spot.xml",), 0.005, 8.0,
+        # 16 s: with 0.3 s windows and 30 % held out, 8 s gave 8 held-out windows, too few for any
+        # effect to pass the Bonferroni-corrected exact Wilcoxon test (diagnose.heldout_power_note)
+        "spot", ("spot.xml",), 0.005, 16.0,
         effects={"ground_friction": ("__feet_and_floor__",), "body_mass": ("trunk",),
                  "com_offset": ("trunk",), "external_disturbance": ("root",),
                  "actuator_gain": ("fl_kn", "hr_kn", "fr_hy"), "actuator_delay": ("fl_kn", "hr_hy"),

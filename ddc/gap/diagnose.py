@@ -54,6 +54,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -304,6 +305,20 @@ def _versions() -> dict:
 
 
 # ----------------------------------------------------------------------------- main
+def heldout_power_note(n_heldout: int, alpha: float, n_tests: int) -> str | None:
+    """A warning when no candidate can ever be significant: the one-sided exact Wilcoxon test over
+    ``n`` held-out windows cannot give a p-value below :math:`2^{-n}` (every difference positive),
+    so with :math:`2^{-n} \\ge \\alpha / n_{tests}` the verdict can only be "none" or "unexplained"."""
+    p_min = 2.0 ** -max(int(n_heldout), 0)
+    a_each = alpha / max(int(n_tests), 1)
+    if p_min < a_each:
+        return None
+    need = int(math.floor(math.log2(1.0 / a_each))) + 1  # smallest n with 2^-n < alpha/n_tests
+    return (f"only {n_heldout} held-out windows: the smallest attainable p-value (2^-{n_heldout} = {p_min:.2g}) is "
+            f"not below the per-test level alpha/{n_tests} = {a_each:.2g}, so no effect can be declared significant; "
+            f"give longer logs or a shorter window_s (>= {need} held-out windows are needed)")
+
+
 def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out=None, **overrides) -> Diagnosis:
     """Diagnose the gap between ``model`` and ``logs`` (see the module docstring).
 
@@ -376,6 +391,10 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             if blk["log_index"] == e["log_index"] and blk["t_start"] <= e["t_end"] and e["t_start"] <= blk["t_end"]:
                 ev_blocks.add(b)
     tr, ho = assign_split(ds, cfg.heldout_fraction, ev_blocks)
+    power_note = heldout_power_note(len(ho), cfg.alpha, len(cfg.effects) + (1 if cfg.blackbox else 0))
+    if power_note:
+        notes.append(power_note)
+        warnings.warn(power_note, stacklevel=2)
     where = localize(m, ds, onestep, host, err2_all, w_all.mask, events)
     timing["localize_s"] = time.time() - t
 

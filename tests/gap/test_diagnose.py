@@ -122,3 +122,18 @@ def test_cli_reports_bad_log(tmp_path, capsys):
     p.write_text("time,qpos:nope,ctrl:motor\n" + "".join(f"{0.01 * i},0,0\n" for i in range(20)))
     rc = main(["diagnose", "--model", PEND, "--log", str(p), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 2 and "unknown joint 'nope'" in capsys.readouterr().err
+
+
+def test_heldout_power_note_flags_splits_too_small_for_significance():
+    from ddc.gap.diagnose import heldout_power_note
+
+    # 8 held-out windows (an 8 s log in 0.3 s windows): min one-sided exact Wilcoxon p = 2^-8 = 0.0039,
+    # above 0.01 / 13; the diagnosis could never be anything but "none"/"unexplained"
+    note = heldout_power_note(8, 0.01, 13)
+    assert note and "8 held-out windows" in note and ">= 11 held-out windows" in note
+    assert heldout_power_note(11, 0.01, 13) is None  # 2^-11 = 4.9e-4 < 7.7e-4
+    assert heldout_power_note(10, 0.01, 13) is not None  # 2^-10 = 9.8e-4 >= 7.7e-4
+    from scipy import stats
+
+    p = stats.wilcoxon(np.arange(1.0, 9.0), alternative="greater").pvalue  # all 8 differences positive
+    assert p == 2.0 ** -8
