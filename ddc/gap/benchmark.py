@@ -1095,12 +1095,13 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
                   config: P.PlantConfig = P.PlantConfig(), diagnose: Callable | None = None,
                   diagnose_options: Mapping | None = None, generate_only: bool = False,
                   chunk: int = 4, progress: bool = True, shard: tuple[int, int] | None = None,
-                  only: Sequence[str] | None = None) -> dict:
+                  only: Sequence[str] | None = None, score_only: bool = False) -> dict:
     """Plan, generate, diagnose (resumable) and score; returns the results dict.
 
     ``shard = (k, n)``: diagnose only the cases at plan positions ``k, k+n, ...`` (``0 <= k < n``),
     so that ``n`` independent processes can share one output folder (each case writes its own
-    ``predictions/<id>.json``); ``only``: diagnose just these case ids. Scoring covers whatever
+    ``predictions/<id>.json``); ``only``: diagnose just these case ids; ``score_only``: diagnose
+    nothing (re-score what is there, e.g. while other processes still run). Scoring covers whatever
     predictions exist at the end (the report states ``n`` per system).
     """
     if shard is not None:
@@ -1152,6 +1153,8 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
         if unknown:
             raise ValueError(f"unknown case ids {unknown}; planned: {[s.case_id for s in specs][:5]}...")
         pending = [s for s in pending if s.case_id in set(only)]
+    if score_only:
+        pending = []
     if shard is not None:  # by position in the plan, so a shard's share never depends on timing
         mine = {s.case_id for s in specs[shard[0]::shard[1]]}
         pending = [s for s in pending if s.case_id in mine]
@@ -1191,6 +1194,7 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--substeps", type=int, default=PlantConfig_default("substeps"))
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--only", default=None, metavar="ID,ID", help="diagnose only these case ids")
+    ap.add_argument("--score-only", action="store_true", help="diagnose nothing; score the predictions there")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only every N-th pending case starting at K (parallel processes, one folder)")
     return ap
@@ -1224,7 +1228,8 @@ def main(args=None) -> int:
     res = run_benchmark(systems, int(args.cases), int(args.seed), args.out, duration=getattr(args, "duration", None),
                         config=cfg, generate_only=bool(getattr(args, "generate_only", False)),
                         progress=not getattr(args, "no_progress", False), shard=_parse_shard(getattr(args, "shard", None)),
-                        only=[c for c in str(getattr(args, "only", "") or "").split(",") if c])
+                        only=[c for c in str(getattr(args, "only", "") or "").split(",") if c],
+                        score_only=bool(getattr(args, "score_only", False)))
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:

@@ -154,6 +154,13 @@ def test_shards_and_only_partition_the_pending_cases(tmp_path):
     assert sorted(seen["shard0"] + seen["shard1"]) == sorted(set(ids) - {ids[3]})
     assert not set(seen["shard0"]) & set(seen["shard1"])
     assert r["n_predicted"] == 5
+    (tmp_path / "predictions" / f"{ids[0]}.json").unlink()
+
+    def boom(*a):
+        raise AssertionError("score_only must not diagnose")
+
+    r = B.run_benchmark(["pendulum"], 5, 2, tmp_path, duration=1.0, diagnose=boom, progress=False, score_only=True)
+    assert r["n_predicted"] == 4 and r["missing"] == [ids[0]]
     with pytest.raises(ValueError, match="unknown case ids"):
         B.run_benchmark(["pendulum"], 5, 2, tmp_path, diagnose=fake, progress=False, only=["cartpole-0-000"])
     with pytest.raises(ValueError, match="shard"):
