@@ -195,9 +195,11 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     act_names = [_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator") for a in range(nu)]
     movable = [b for b in range(1, m.nbody) if m.body_weldid[b] != 0 and m.body_mocapid[b] < 0]
     bodies = [b for b in movable if m.body_mass[b] > 0]
-    if len(bodies) > 6:  # payloads sit at the end of chains: keep the leaves
+    if len(bodies) > 6:  # payloads sit on a floating base or at the end of a chain
         children = {int(m.body_parentid[b]) for b in range(1, m.nbody)}
-        bodies = [b for b in bodies if b not in children][:6]
+        bases = [b for b in bodies if int(m.body_parentid[b]) == 0 and m.body_jntnum[b] > 0
+                 and int(m.jnt_type[m.body_jntadr[b]]) == int(mujoco.mjtJoint.mjJNT_FREE)]
+        bodies = (bases + [b for b in bodies if b not in children and b not in bases])[:6]
     body_names = [_name(m, mujoco.mjtObj.mjOBJ_BODY, b, "body") for b in bodies]
     mtot = float(np.sum(m.body_mass[movable])) if movable else 1.0
 

@@ -185,3 +185,21 @@ def test_layout_priors_contain_neutral(setup):
         if e in ("actuator_saturation", "external_disturbance", "backlash"):
             continue  # neutral is +inf force / unused pulse slots / gap 0 at the box edge
         assert np.all(lay.lo[s] <= lay.neutral[s] + 1e-12) and np.all(lay.neutral[s] <= lay.hi[s] + 1e-12), e
+
+
+@pytest.mark.parametrize("xml, base", [("spot.xml", "trunk"), ("rc_car.xml", None)])
+def test_payload_candidates_include_the_floating_base(xml, base):
+    """A payload on a legged robot or a car sits on its floating base: with more than six massive
+    bodies the candidates are the free-floating bases first, then the leaves of the chains."""
+    m = mujoco.MjModel.from_xml_path(str(asset(xml)))
+    nv, nu = m.nv, m.nu
+    scales = {"tau": np.ones(nv), "vel": np.ones(nv), "Mdiag": np.ones(nv), "fmax": np.ones(nu), "dt": 0.01}
+    lay = build_layout(m, scales, [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)])
+    targets = [n.split("[")[1].rstrip("]") for n in lay.names if n.startswith("body_mass[")]
+    free_roots = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)
+                  if m.body_parentid[b] == 0 and m.body_jntnum[b] > 0
+                  and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
+    assert free_roots and free_roots[0] == targets[0], (targets, free_roots)
+    if base:
+        assert targets[0] == base
+    assert len(targets) <= 6
