@@ -552,6 +552,7 @@ def load_log(path, model=None, mapping=None, *, ignore: Sequence[str] = (), resa
 
     # ---- velocity consistency where both are logged (hinge/slide)
     confirmed = set()  # (kept empty: a slope of 1 cannot tell radians from degrees-and-deg/s)
+    vel_consistent = set()  # slope ~ 1: rad with rad/s, or deg with deg/s (then far outside any range)
     for i, (jn, k, c) in enumerate(qvel_cols):
         t = jinfo[jn][0]
         if t not in (_HINGE, _SLIDE):
@@ -580,6 +581,7 @@ def load_log(path, model=None, mapping=None, *, ignore: Sequence[str] = (), resa
         if not (0.5 < slope < 2.0):
             raise LogError(f"{p}: qvel:{jn} is inconsistent with d(qpos:{jn})/dt (least-squares ratio {slope:.3g}, "
                            f"expected ~1): wrong units, scale or sign? State both in [units] to skip this check")
+        vel_consistent.add(jn)
 
     # ---- degrees-looking positions (hinges), unless the unit was stated
     for i, (jn, k, c) in enumerate(qpos_cols):
@@ -590,7 +592,10 @@ def load_log(path, model=None, mapping=None, *, ignore: Sequence[str] = (), resa
         qmax = float(np.max(np.abs(q)))
         if limited:
             lo, hi = rng
-            marg = max(0.1, 0.1 * (hi - lo))
+            # A real robot can pass a soft joint limit a little (a slipping quadruped's hip did by
+            # 0.18 rad): where qvel agrees with d(qpos)/dt, only a full range width beyond the limit
+            # counts; degrees sit far beyond that (x 57).
+            marg = (hi - lo) if jn in vel_consistent else max(0.1, 0.1 * (hi - lo))
             outside = (q < lo - marg) | (q > hi + marg)
             if outside.any() and np.all((q * DEG >= lo - marg) & (q * DEG <= hi + marg)):
                 r = int(np.argmax(outside))

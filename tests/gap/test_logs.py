@@ -188,3 +188,23 @@ def test_noise_std_estimator():
     s = np.sin(2 * np.pi * 0.7 * t)[:, None] + 0.01 * rng.standard_normal((5000, 1))
     est = noise_std(s)[0]
     assert abs(est - 0.01) < 0.1 * 0.01, est
+
+
+def test_small_excursion_past_a_soft_limit_is_not_taken_for_degrees(tmp_path):
+    """A slipping quadruped's hip passed its ±0.785 rad soft limit (0.97 rad): with a qvel column
+    that agrees with d(qpos)/dt that is radians; without velocities the range check still fires."""
+    spot = str(asset("spot.xml"))
+    t = np.arange(0, 4.0, 0.005)
+    q = 0.97 * np.sin(2 * np.pi * 0.5 * t)[:, None]
+    v = (0.97 * np.pi * np.cos(2 * np.pi * 0.5 * t))[:, None]
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_path(spot)
+    acts = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(m.nu)]
+    u = np.zeros((len(t), m.nu))
+    p = save_npz(tmp_path / "hip.npz", t, q, u, ["fl_hx"], acts, qvel=v)
+    lg = load_log(p, spot)
+    np.testing.assert_allclose(lg.qpos[:, 0], q[:, 0])
+    p2 = save_npz(tmp_path / "hip_q.npz", t, q, u, ["fl_hx"], acts)
+    with pytest.raises(LogError, match="looks like degrees"):
+        load_log(p2, spot)
