@@ -208,7 +208,8 @@ class DDPResult(NamedTuple):
 
     X ``[T+1,nx]``, U ``[T,nu]``: the final nominal (for RDDP, rolled out with the smoothed
       dynamics ``f_ε``; where ``f_ε`` turned non-finite, status ``NONFINITE``, U is the last
-      finite iterate and X its rollout under the unsmoothed ``f``). K ``[T,nu,nx]``, k ``[T,nu]``: gains of the last backward pass, at (X, U).
+      finite iterate and X its rollout under the unsmoothed ``f``).
+      K ``[T,nu,nx]``, k ``[T,nu]``: gains of the last backward pass, at (X, U).
     cost: ``J(X, U)`` of the solved problem (RDDP: under the last noise samples).
     true_cost: ``J`` of ``U`` rolled out open-loop with the unsmoothed ``f`` (== cost otherwise).
     qu_norm: final ``‖Q_u‖_∞`` (projected on the box). V_x ``[T+1,nx]``, V_xx ``[T+1,nx,nx]``:
@@ -484,9 +485,11 @@ class _Solver:
         def sigma(sched):
             return self.sigma(sched.eps, nu, dtype) if smooth else None
 
-        def true_cost(U):
-            return self.rollout(data, X_dummy, U, zeros_k, zeros_K, 0.0, self.keys(key, 0), None,
-                                smoothed=False, feedback=False)[2]
+        def true_rollout(U):
+            """(X, J) of U open loop on the unsmoothed f."""
+            X, _, J = self.rollout(data, X_dummy, U, zeros_k, zeros_K, 0.0, self.keys(key, 0), None,
+                                   smoothed=False, feedback=False)
+            return X, J
 
         def check(level_it, J, bw, U, derivs, mu, sched, rel_small):
             """(status, ‖Q_u‖, schedule, advanced) after a re-linearization."""
@@ -575,7 +578,7 @@ class _Solver:
             if smooth:
                 mu = jnp.where(adv, jnp.asarray(c.mu_init, dtype), mu)
                 dmu = jnp.where(adv, jnp.asarray(1.0, dtype), dmu)
-            tc = true_cost(U) if smooth else J
+            tc = true_rollout(U)[1] if smooth else J
             h = st.hist
             hist = (h[0].at[it].set(J), h[1].at[it].set(tc), h[2].at[it].set(qu), h[3].at[it].set(st.sched.eps),
                     h[4].at[it].set(mu), h[5].at[it].set(step))
@@ -586,8 +589,7 @@ class _Solver:
         qu = self.qu_norm(st.bw, data, st.U)
         X_out = st.X
         if smooth:
-            Xt, _, tc = self.rollout(data, X_dummy, st.U, zeros_k, zeros_K, 0.0, self.keys(key, 0), None,
-                                     smoothed=False, feedback=False)
+            Xt, tc = true_rollout(st.U)
             X_out = jnp.where(jnp.all(jnp.isfinite(st.X)), st.X, Xt)  # f_ε went NaN: give f's rollout of U
         else:
             tc = st.J

@@ -1152,7 +1152,8 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
         unknown = sorted(set(only) - {s.case_id for s in specs})
         if unknown:
             raise ValueError(f"unknown case ids {unknown}; planned: {[s.case_id for s in specs][:5]}...")
-        pending = [s for s in pending if s.case_id in set(only)]
+        wanted = set(only)
+        pending = [s for s in pending if s.case_id in wanted]
     if score_only:
         pending = []
     if shard is not None:  # by position in the plan, so a shard's share never depends on timing
@@ -1196,7 +1197,7 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--only", default=None, metavar="ID,ID", help="diagnose only these case ids")
     ap.add_argument("--score-only", action="store_true", help="diagnose nothing; score the predictions there")
     ap.add_argument("--shard", default=None, metavar="K/N",
-                    help="diagnose only every N-th pending case starting at K (parallel processes, one folder)")
+                    help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
 
 
