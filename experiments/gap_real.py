@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ddc.gap import realdata as R
+from ddc.gap.plant import _jsonable  # the package's JSON sanitizer; unknown objects -> str at dump
 
 
 def _get(o, *ks, default=None):
@@ -66,20 +67,6 @@ def _summarize(result, n_top: int = 4) -> dict:
     if isinstance(bb, dict):
         out["blackbox_shrink"] = bb.get("shrink")
     return out
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    return str(x)
 
 
 def _fitted(summary: dict, effect: str, target: str) -> float | None:
@@ -159,7 +146,7 @@ def run(out, *, quick: bool = False, options: dict | None = None) -> dict:
     res["versions"] = {"python": sys.version.split()[0], "jax": jax.__version__, "mujoco": mujoco.__version__,
                        "numpy": np.__version__}
     res["machine"] = {"node": platform.node(), "cpu_count": os.cpu_count(), "backend": jax.default_backend()}
-    (out / "results.json").write_text(json.dumps(_jsonable(res), indent=1))
+    (out / "results.json").write_text(json.dumps(_jsonable(res), indent=1, default=str))
     (out / "results.md").write_text(markdown(res))
     return res
 
