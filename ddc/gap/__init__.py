@@ -16,7 +16,7 @@ Public API (stable)::
 ``best_effect`` (effect name | ``"a+b"`` | ``"none"`` | ``"unexplained"``), ``verdict``
 (``"explained"`` | ``"none"`` | ``"unexplained"``), ``decision`` (reason and rules), ``ranking``
 (significant candidates first, each ``{effect, params, params_ci, params_sd, units, gap_before,
-gap_after, shrink, shrink_ci, p_value, significant, shrink_per_dim, warnings, fit}``; when an effect
+gap_after, shrink, shrink_ci, p_value, p_adjusted, significant, shrink_per_dim, warnings, fit}``; when an effect
 is named it is ``ranking[0]``; parameter names are ``"effect[target]"``, see
 ``ddc.gap.effects.Layout.names``), ``explainable_fraction``, ``blackbox``, ``where`` (``dims``:
 per-dimension one-step/open-loop NRMSE by horizon; ``time``: windows, flagged, events;

@@ -161,8 +161,8 @@ def _systems() -> dict[str, System]:
                 "stribeck_friction": ("spin_rl", "spin_rr", "rl_axle", "rr_axle")},
         excitation="car")
     S["spot"] = System(
-        # 16 s: with 0.3 s windows and 30 % held out, 8 s gave 8 held-out windows, too few for any
-        # effect to pass the Bonferroni-corrected exact Wilcoxon test (diagnose.heldout_power_note)
+        # 16 s: with 0.3 s windows and 30 % held out, 8 s gave 8 held-out windows; the significance
+        # test needs >= 7 (diagnose.heldout_power_note) and has little power near that
         "spot", ("spot.xml",), 0.005, 16.0,
         effects={"ground_friction": ("__feet_and_floor__",), "body_mass": ("trunk",),
                  "com_offset": ("trunk",), "external_disturbance": ("root",),

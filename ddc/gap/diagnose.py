@@ -30,16 +30,20 @@ competes with the persistent effects on the same held-out windows.
 
 Decision rules (all documented in ``diagnosis.json["decision"]``)
 -----------------------------------------------------------------
-* A candidate is *significant* when its held-out improvement passes a paired one-sided Wilcoxon
-  signed-rank test over held-out windows at ``alpha / n_candidates`` (Bonferroni), its shrink is at least
-  ``min_shrink`` and its absolute gain ``gap_before − gap_after`` is at least ``min_gain_floor``
-  noise floors.
+* A candidate is *significant* when its held-out improvement passes a one-sided sign-flip test
+  of the summed log window-error ratio, adjusted over the family (all fitted singles, pairs and
+  the black box) by the step-down max-T procedure (``ddc.gap.fit.maxt_pvalues``) at ``alpha``;
+  its shrink is at least ``min_shrink`` and its absolute gain ``gap_before − gap_after`` is at
+  least ``min_gain_floor`` noise floors. ``external_disturbance`` is tested by its F-test (below),
+  Bonferroni-corrected by the family size. Max-T replaced Bonferroni over the family: effects that
+  act in a few windows (saturation, pushes) had exact p ≈ 3e-3, which can never pass 0.01/12,
+  although their fits removed 95–99.7 % of the held-out gap.
 * Candidates are ranked by ``shrink − complexity_penalty × n_params`` (an effect must buy
   ``complexity_penalty`` of held-out shrink per free parameter).
 * Pairs: when the best single shrink is below ``pair_threshold`` and the gap is above
   ``unexplained_floor_ratio`` noise floors, the pairs of the ``pair_top`` best singles with a shrink
   of at least ``min_shrink / 2`` are fitted (from the singles' optima); a pair is kept only if it beats its better
-  member significantly (paired test) by at least ``min_pair_gain`` of shrink.
+  member significantly (sign-flip test at ``alpha / n_pairs``) by at least ``min_pair_gain`` of shrink.
 * ``best_effect = "none"`` when nothing (physical or black box) is significant and the nominal
   held-out gap is below ``unexplained_floor_ratio`` noise floors; ``"unexplained"`` when the black
   box is significant and the best physical shrink is below ``unexplained_ratio`` × the black box
@@ -64,7 +68,7 @@ import numpy as np
 
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, build_layout
-from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, paired_pvalue, window_errors
+from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue, window_errors
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
 from ddc.gap.simulate import Plant
@@ -305,17 +309,16 @@ def _versions() -> dict:
 
 
 # ----------------------------------------------------------------------------- main
-def heldout_power_note(n_heldout: int, alpha: float, n_tests: int) -> str | None:
-    """A warning when no candidate can ever be significant: the one-sided exact Wilcoxon test over
-    ``n`` held-out windows cannot give a p-value below :math:`2^{-n}` (every difference positive),
-    so with :math:`2^{-n} \\ge \\alpha / n_{tests}` the verdict can only be "none" or "unexplained"."""
+def heldout_power_note(n_heldout: int, alpha: float) -> str | None:
+    """A warning when no candidate can ever be significant: the one-sided sign-flip test over
+    ``n`` held-out windows cannot give a p-value below :math:`2^{-n}` (every window improved), so
+    with :math:`2^{-n} \\ge \\alpha` the verdict can only be "none" or "unexplained"."""
     p_min = 2.0 ** -max(int(n_heldout), 0)
-    a_each = alpha / max(int(n_tests), 1)
-    if p_min < a_each:
+    if p_min < alpha:
         return None
-    need = int(math.floor(math.log2(1.0 / a_each))) + 1  # smallest n with 2^-n < alpha/n_tests
+    need = int(math.floor(math.log2(1.0 / alpha))) + 1  # smallest n with 2^-n < alpha
     return (f"only {n_heldout} held-out windows: the smallest attainable p-value (2^-{n_heldout} = {p_min:.2g}) is "
-            f"not below the per-test level alpha/{n_tests} = {a_each:.2g}, so no effect can be declared significant; "
+            f"not below alpha = {alpha:.2g}, so no effect can be declared significant; "
             f"give longer logs or a shorter window_s (>= {need} held-out windows are needed)")
 
 
@@ -391,7 +394,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             if blk["log_index"] == e["log_index"] and blk["t_start"] <= e["t_end"] and e["t_start"] <= blk["t_end"]:
                 ev_blocks.add(b)
     tr, ho = assign_split(ds, cfg.heldout_fraction, ev_blocks)
-    power_note = heldout_power_note(len(ho), cfg.alpha, len(cfg.effects) + (1 if cfg.blackbox else 0))
+    power_note = heldout_power_note(len(ho), cfg.alpha)
     if power_note:
         notes.append(power_note)
         warnings.warn(power_note, stacklevel=2)
@@ -447,17 +450,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         results[eff]["_err2"] = err2_after
     timing["fit_singles_s"] = time.time() - t
 
-    # ---- significance of singles
     singles = [r for r in results.values() if r.get("status") == "fitted"]
-    n_tests = max(1, len(singles) + (1 if cfg.blackbox else 0))
-    a_each = cfg.alpha / n_tests
-
-    def significant(r, e_ref=None):
-        return bool(r["p_value"] < a_each and r["shrink"] >= cfg.min_shrink and
-                    (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)
-
     for r in singles:
-        r["significant"] = significant(r)
         r["score"] = r["shrink"] - cfg.complexity_penalty * r["n_params"]
 
     # ---- pairs
@@ -484,10 +478,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             r = _entry(fr, lay, e0, e_after, err2_after, err2_0, w_ho.mask, ds, rng, {})
             r["_e"], r["_err2"] = e_after, err2_after
             better = a if a["shrink"] >= b["shrink"] else b
-            p_vs = paired_pvalue(better["_e"], e_after)
-            r["p_value_vs_best_member"] = p_vs
-            r["significant"] = bool(significant(r) and p_vs < a_each and
-                                    r["shrink"] - better["shrink"] >= cfg.min_pair_gain)
+            r["p_value_vs_best_member"] = signflip_pvalue(better["_e"], e_after, seed=cfg.seed)
+            r["_better_shrink"] = better["shrink"]
             r["score"] = r["shrink"] - cfg.complexity_penalty * r["n_params"]
             fits[name] = fr
             pairs.append(r)
@@ -503,12 +495,38 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         e_bb = bbr["e_heldout"]
         gap_bb = float(e_bb.mean())
         bb = {"gap_before": gap0, "gap_after": gap_bb, "shrink": 1 - gap_bb / max(gap0, 1e-300),
-              "p_value": paired_pvalue(e0, e_bb), "per_dim_after": _per_dim(bbr["err2"], w_ho.mask, ds.dims),
+              "per_dim_after": _per_dim(bbr["err2"], w_ho.mask, ds.dims),
               "shrink_ci": _bootstrap_shrink(e0, e_bb, rng), **{k: v for k, v in bbr.items()
                                                                    if k not in ("e_heldout", "err2")}}
-        bb["significant"] = bool(bb["p_value"] < a_each and bb["shrink"] >= cfg.min_shrink and
-                                 (gap0 - gap_bb) >= cfg.min_gain_floor * floor)
     timing["blackbox_s"] = time.time() - t
+
+    # ---- significance: one family (singles, pairs, black box), step-down max-T over held-out windows
+    fam = [r for r in singles + pairs if r["effect"] != "external_disturbance"]
+    rows = [r["_e"] for r in fam] + ([e_bb] if bb else [])
+    if rows:
+        p_raw, p_adj = maxt_pvalues(e0, np.stack(rows), seed=cfg.seed)
+    else:
+        p_raw, p_adj = np.ones(0), np.ones(0)
+    for r, pr, pa in zip(fam, p_raw, p_adj):
+        r["p_value"], r["p_adjusted"] = float(pr), float(pa)
+    n_tests = max(1, len(rows) + (1 if "external_disturbance" in {r["effect"] for r in singles} else 0))
+    for r in singles:
+        if r["effect"] == "external_disturbance":
+            r["p_adjusted"] = float(min(1.0, r["p_value"] * n_tests))
+    n_pairs = max(1, len(pairs))
+
+    def significant(r):
+        return bool(r["p_adjusted"] < cfg.alpha and r["shrink"] >= cfg.min_shrink and
+                    (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)
+
+    for r in singles:
+        r["significant"] = significant(r)
+    for r in pairs:
+        r["significant"] = bool(significant(r) and r["p_value_vs_best_member"] < cfg.alpha / n_pairs and
+                                r["shrink"] - r.pop("_better_shrink") >= cfg.min_pair_gain)
+    if bb:
+        bb["p_value"], bb["p_adjusted"] = float(p_raw[-1]), float(p_adj[-1])
+        bb["significant"] = significant(bb)
 
     # ---- decision
     cands = [r for r in singles + pairs if r["significant"]]
@@ -531,7 +549,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                   f"(< {cfg.unexplained_ratio:.0%} of the black box)")
     else:
         best_effect = best["effect"]
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (p = {best['p_value']:.2g}, "
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
+                  f"{best['p_adjusted']:.2g}, "
                   f"score {best['score']:.3f})")
     best_phys = max([r for r in singles + pairs], key=lambda r: r["score"], default=None)
     expl = max([0.0, bb_shrink if bb else 0.0] + ([best["shrink"]] if best else []))
@@ -563,13 +582,15 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                "metric": "mean over held-out windows of the mean squared error normalized per dimension by the "
                          "signal std (open loop from the logged window start)"}
 
-    decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "alpha_per_test": a_each,
-                "n_tests": n_tests, "rules": {
-                    "significant": f"paired one-sided Wilcoxon signed-rank test over held-out windows p < {a_each:.3g}, shrink >= "
-                                   f"{cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
+    decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests, "rules": {
+                    "significant": f"one-sided sign-flip test of the summed log held-out window-error ratio, "
+                                   f"step-down max-T adjusted over {len(rows)} candidates (singles, pairs, black box) "
+                                   f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni); "
+                                   f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
                     "score": f"shrink - {cfg.complexity_penalty} x n_params",
-                    "pairs": f"tried when best single shrink < {cfg.pair_threshold}; kept if significantly better "
-                             f"than the better member by >= {cfg.min_pair_gain}",
+                    "pairs": f"tried when best single shrink < {cfg.pair_threshold}; kept if significant, better "
+                             f"than the better member (sign-flip p < {cfg.alpha}/{n_pairs}) and by >= "
+                             f"{cfg.min_pair_gain} of shrink",
                     "unexplained": f"black box significant and best physical shrink < {cfg.unexplained_ratio} x "
                                    f"black-box shrink; or nothing significant with gap > "
                                    f"{cfg.unexplained_floor_ratio} x noise floor",
@@ -612,6 +633,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
               "fits": fits, "model": m, "heldout": ho, "train": tr}
     if bb is not None:
         arrays["blackbox_err2"] = bbr["err2"]
+        arrays["blackbox_e"] = e_bb
     if best is not None:
         th = fits[best["effect"]].theta
         ob = one_step(plant, ds, th)
@@ -724,7 +746,7 @@ def _entry(fr: FitResult, lay, e0, e1, err2_1, err2_0, mask, ds, rng, extra) -> 
          "units": {n: lay.unit[i] for n, i in zip(names, idx)},
          "gap_before": gap0, "gap_after": gap1, "shrink": float(shrink),
          "shrink_ci": _bootstrap_shrink(np.asarray(e0), np.asarray(e1), rng),
-         "p_value": extra["p_value"] if "p_value" in extra else paired_pvalue(e0, e1),
+         "p_value": extra.get("p_value"),  # set with the family's max-T test in diagnose()
          "shrink_per_dim": {d: 1 - pd1[d] / max(pd0[d], 1e-300) for d in ds.dims},
          "identifiable": not any("identif" in w for w in fr.warnings), "warnings": list(fr.warnings),
          "fit": {"train_cost_start": fr.cost_start, "train_cost": fr.cost, "iterations": fr.n_iter,

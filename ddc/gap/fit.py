@@ -45,6 +45,13 @@ Per held-out window, the mean normalized squared error :math:`e_w`; the gap is
 :math:`\bar e = \mathrm{mean}_w e_w`; ``shrink = 1 − ē_after / ē_before``. A paired one-sided
 test on :math:`d_w = e_w^{before} - e_w^{after}` gives the p-value of "this effect reduces the
 held-out gap" (:func:`paired_pvalue`, Wilcoxon signed-rank).
+
+Several candidates are scored on the same held-out windows, so the decision uses
+:func:`maxt_pvalues`: the Westfall–Young max-T adjustment of the summed log error ratio under
+joint sign flips of the windows. It controls the family-wise error rate like Bonferroni, but it
+is not conservative when the candidates are correlated or most of them change nothing (the usual
+case). Bonferroni over 12 candidates hid effects that act in only a few windows, such as
+saturation or pushes: their exact p ≈ 3e-3 could never pass 0.01/12.
 """
 from __future__ import annotations
 
@@ -54,7 +61,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "paired_pvalue", "initial_points"]
+__all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "paired_pvalue", "maxt_pvalues", "signflip_pvalue",
+           "initial_points"]
 
 
 @dataclass(frozen=True)
@@ -124,6 +132,77 @@ def paired_pvalue(e_before, e_after) -> float:
         return float(stats.wilcoxon(d, alternative="greater", zero_method="wilcox").pvalue)
     except ValueError:  # pragma: no cover - all-zero differences
         return 1.0
+
+
+def _log_ratios(e_before, E_after) -> np.ndarray:
+    """``log(e_before / e_after)`` per window ``[K, n]``, guarded: errors are floored at 1e-12 of
+    the mean nominal error, and a non-finite ``e_after`` (a prediction that blew up) counts as
+    ``e_after = 1e6 × e_before``."""
+    e0 = np.asarray(e_before, float)
+    E = np.atleast_2d(np.asarray(E_after, float))
+    tiny = 1e-12 * max(float(np.nanmean(np.abs(e0))) if e0.size else 1.0, 1e-300)
+    E = np.where(np.isfinite(E), E, 1e6 * np.maximum(e0, tiny)[None, :])
+    return np.log(np.maximum(e0, tiny))[None, :] - np.log(np.maximum(E, tiny))
+
+
+def maxt_pvalues(e_before, E_after, *, n_perm: int = 20000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    r"""Raw and family-wise adjusted one-sided p-values of "candidate ``k`` reduces the gap".
+
+    Per held-out window ``w`` the log error ratio :math:`l_{kw} = \log(e^{before}_w /
+    e^{after}_{kw})`; the statistic is :math:`T_k = \sum_w l_{kw}`. Logs tame the heavy tail of
+    window errors (a few fast windows dominate raw differences) and keep magnitudes: a candidate
+    that changes nothing has :math:`l \approx 0` and cannot produce a large :math:`T` under any
+    flip (a rank statistic would, and would then compete in the maximum like an independent
+    test). Under the null of no improvement by any candidate the windows' ratios are symmetric
+    about 0 and independent across windows, so flipping the sign of whole windows (the same flip
+    for every candidate, which keeps their correlation) gives the null distribution.
+    Raw :math:`p_k = P(T_k^* \ge T_k)`; adjusted by the step-down max-T procedure (Westfall &
+    Young 1993, Algorithm 2.8): with candidates ordered by decreasing :math:`T`,
+    :math:`\tilde p_{(j)} = \max_{i \le j} P(\max_{l \ge i} T_{(l)}^* \ge T_{(i)})`, which
+    controls the family-wise error rate.
+    The flips are all :math:`2^n` sign vectors when ``n <= 16``, else ``n_perm`` random ones plus
+    the identity (so ``p >= 1/(n_perm+1)``); either way ``p >= 2^{-n}``.
+
+    Args:
+      e_before: ``[n]`` nominal held-out window errors.
+      E_after: ``[K, n]`` each candidate's held-out window errors.
+
+    Returns:
+      ``(p_raw [K], p_adjusted [K])``.
+    """
+    Lr = _log_ratios(e_before, E_after)
+    K, n = Lr.shape
+    if n == 0 or K == 0:
+        return np.ones(K), np.ones(K)
+    t_obs = Lr.sum(1)
+    if n <= 16:
+        S = 1.0 - 2.0 * ((np.arange(2 ** n)[:, None] >> np.arange(n)[None, :]) & 1)
+        total, extra = S.shape[0], 0
+    else:
+        rng = np.random.default_rng(seed)
+        S = rng.choice([-1.0, 1.0], size=(n_perm, n))
+        total, extra = n_perm + 1, 1  # the identity flip, counted once
+    order = np.argsort(-t_obs, kind="stable")  # step-down: the j-th largest competes with those below it
+    ge_raw = np.zeros(K)
+    ge_max = np.zeros(K)
+    tol = 1e-9 * np.maximum(np.abs(Lr).sum(1), 1e-300)  # ties with the observed value count
+    thr = (t_obs - tol)[order]
+    for a in range(0, S.shape[0], 4096):
+        T = S[a:a + 4096] @ Lr.T  # [B, K]
+        ge_raw += np.sum(T >= (t_obs - tol)[None, :], 0)
+        # suffix maxima over the ordered candidates: max_{i >= j} T*_{order[i]}
+        smax = np.maximum.accumulate(T[:, order][:, ::-1], axis=1)[:, ::-1]
+        ge_max[order] += np.sum(smax >= thr[None, :], 0)
+    p_raw = (ge_raw + extra) / total
+    p_step = (ge_max + extra) / total
+    # monotone in the step-down order, and never below the raw p-value
+    p_step[order] = np.maximum.accumulate(p_step[order])
+    return p_raw, np.maximum(p_step, p_raw)
+
+
+def signflip_pvalue(e_before, e_after, **kw) -> float:
+    """One-sided sign-flip p-value of ``sum log(e_before / e_after) > 0`` (:func:`maxt_pvalues`, K = 1)."""
+    return float(maxt_pvalues(e_before, np.asarray(e_after, float)[None, :], **kw)[0][0])
 
 
 def initial_points(layout, effect: str, idx, scales: dict) -> list:

@@ -15,11 +15,17 @@ Time localization
 Per window: the share of the total residual energy :math:`E_t = \sum_j (\tau_{t,j}/s_j)^2` it carries
 (:math:`s_j` = the dof's force scale) and its ratio to the median window. A window is *flagged* when
 its energy exceeds ``median + 10·1.4826·MAD`` of the window energies. *Events* (candidate brief
-pushes) are runs of the moving-average energy (``≈ 20 ms``) above ``median + 25·1.4826·MAD`` of
-the per-sample energy, merged when closer than 0.1 s, padded by 0.05 s, whose peak force is at
-least 2 % of the dof's force scale. Events are reported only while they are *rare*: at most
-``K_EVENTS`` after keeping the strongest, none longer than 2 s, together at most 10 % of the data;
-otherwise the residual is persistent and none are reported (the diagnosis says so).
+pushes) come from the implied force averaged over ``≈ 0.1 s`` (signed, per dof): a push is
+coherent over its width while the implied-force noise of differentiated velocities is not (it
+telescopes, so the average shrinks it by the window length). Each dof's average is standardized
+by its median and 1.4826·MAD; the energy :math:`E_t = \sum_j z_{t,j}^2` is thresholded at
+``median + 25·1.4826·MAD`` of :math:`E`; runs closer than 0.1 s are merged and padded by 0.05 s,
+and a run is kept when its peak is at least twice the threshold and its peak force at least 2 %
+of the dof's force scale. Events are reported only while they are *rare*: at most ``K_EVENTS``
+runs, none longer than 2 s, together at most 10 % of the data; otherwise the residual is
+persistent or recurrent (saturation, friction at each reversal, impacts at each footfall) and
+none are reported (the diagnosis says so). A 20 ms energy average, used before, missed pushes of
+4.6 N·m on a pendulum whose implied-force noise peaks were as large.
 
 Regimes (per measured hinge/slide joint)
 ----------------------------------------
@@ -131,22 +137,28 @@ def _robust(x):
     return med, mad
 
 
-def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, max_event_s: float = 2.0,
-                  max_fraction: float = 0.10, min_peak: float = 0.02) -> tuple[list, str]:
-    """Brief pushes: ``(events, note)``; each event ``{log, t_start, t_end, g_start, g_end, peak_force}``."""
+def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, avg_s: float = 0.1, accept: float = 2.0,
+                  max_event_s: float = 2.0, max_fraction: float = 0.10,
+                  min_peak: float = 0.02) -> tuple[list, str]:
+    """Brief pushes: ``(events, note)``; each event ``{log, t_start, t_end, g_start, g_end, peak_force}``
+    (rules in the module docstring)."""
     dt = ds.dt
-    k = max(3, int(round(0.02 / dt)))
+    k = max(3, int(round(avg_s / dt)))
     gap = int(round(0.1 / dt))
     pad = int(round(0.05 / dt))
     cands = []
     total_T = 0
     for li, tau in enumerate(taus):
-        E = np.sum((tau / tau_scale) ** 2, 1)
-        total_T += len(E)
-        Es = _movavg(E, k)
-        med, mad = _robust(Es)
+        total_T += len(tau)
+        ta = np.stack([_movavg(tau[:, j], k) for j in range(tau.shape[1])], 1) if len(tau) else tau
+        z = np.zeros_like(ta)
+        for j in range(ta.shape[1]):
+            med, mad = _robust(ta[:, j])
+            z[:, j] = (ta[:, j] - med) / max(mad, 1e-12 * max(abs(med), 1e-30), 1e-300)
+        E = np.sum(z ** 2, 1)
+        med, mad = _robust(E)
         thr = med + kappa * max(mad, 1e-12 * max(med, 1e-30))
-        above = Es > thr
+        above = E > thr
         if not above.any():
             continue
         idx = np.flatnonzero(above)
@@ -158,8 +170,10 @@ def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, max_event_s: floa
                 runs.append([i, i])
         t = ds.logs[li].time
         for a, b in runs:
+            if E[a:b + 1].max() < accept * thr:
+                continue
             a2, b2 = max(0, a - pad), min(len(E) - 1, b + pad)
-            peak = float(np.max(np.abs(tau[a2:b2 + 1]) / tau_scale))
+            peak = float(np.max(np.abs(ta[a2:b2 + 1]) / tau_scale))
             if peak < min_peak:
                 continue
             cands.append({"log": ds.logs[li].name, "log_index": li, "i_start": int(a2), "i_end": int(b2),
@@ -170,16 +184,12 @@ def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, max_event_s: floa
     if not cands:
         return [], "no time-localized event in the residual"
     dur = sum(c["t_end"] - c["t_start"] for c in cands)
-    if any(c["t_end"] - c["t_start"] > max_event_s for c in cands) or dur > max_fraction * total_T * dt:
-        return [], (f"high-residual episodes cover {dur:.3g} s ({len(cands)} runs; longest "
-                    f"{max(c['t_end'] - c['t_start'] for c in cands):.3g} s): the residual is persistent, not "
-                    f"a few brief events")
-    cands.sort(key=lambda c: -c["energy"])
-    note = ""
-    if len(cands) > K_EVENTS:
-        note = f"{len(cands)} events found; the {K_EVENTS} strongest get a disturbance pulse"
-    ev = sorted(cands[:K_EVENTS], key=lambda c: c["g_start"])
-    return ev, note or f"{len(ev)} time-localized event(s)"
+    longest = max(c["t_end"] - c["t_start"] for c in cands)
+    if len(cands) > K_EVENTS or longest > max_event_s or dur > max_fraction * total_T * dt:
+        return [], (f"high-residual episodes cover {dur:.3g} s ({len(cands)} runs; longest {longest:.3g} s): "
+                    f"the residual is persistent or recurrent, not a few brief events")
+    ev = sorted(cands, key=lambda c: c["g_start"])
+    return ev, f"{len(ev)} time-localized event(s)"
 
 
 def horizon_curves(err2, mask, dims) -> dict:

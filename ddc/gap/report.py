@@ -47,15 +47,15 @@ def summary_text(diag) -> str:
                      f"[{_fmt(b['shrink_ci'][0], '.1%')}, {_fmt(b['shrink_ci'][1], '.1%')}]")
     if d.get("blackbox"):
         bb = d["blackbox"]
-        lines.append(f"  black box (GRU): shrink {bb['shrink']:.1%} (p = {bb['p_value']:.2g})")
-    lines.append("  ranking (held-out shrink, p-value, params [95% CI]):")
+        lines.append(f"  black box (GRU): shrink {bb['shrink']:.1%} (adjusted p = {bb['p_adjusted']:.2g})")
+    lines.append("  ranking (held-out shrink, family-adjusted p-value, params [95% CI]):")
     for r in d["ranking"][:8]:
         if r.get("status") != "fitted":
             continue
         ps = ", ".join(f"{k.split('[', 1)[-1].rstrip(']')}={_fmt(v)} [{_fmt(r['params_ci'][k][0])}, "
                        f"{_fmt(r['params_ci'][k][1])}]" for k, v in list(r["params"].items())[:4])
         flag = "*" if r.get("significant") else " "
-        lines.append(f"   {flag} {r['effect']:<40s} {r['shrink']:8.1%}  p={r['p_value']:.2g}  {ps}")
+        lines.append(f"   {flag} {r['effect']:<40s} {r['shrink']:8.1%}  p={r['p_adjusted']:.2g}  {ps}")
     na = [r["effect"] for r in d["ranking"] if r.get("status") == "not_applicable"]
     if na:
         lines.append(f"  not applicable: {', '.join(na)}")
@@ -228,14 +228,14 @@ def _html(diag, pngs) -> str:
         ps = "<br>".join(f"{e(k)} = {_fmt(v)} [{_fmt(r['params_ci'][k][0])}, {_fmt(r['params_ci'][k][1])}] "
                          f"{e(r['units'][k])}" for k, v in r["params"].items())
         rows.append([e(r["effect"]), f"{r['shrink']:.1%} [{_fmt(r['shrink_ci'][0], '.1%')}, "
-                     f"{_fmt(r['shrink_ci'][1], '.1%')}]", f"{r['p_value']:.2g}", "yes" if r.get("significant") else "no",
+                     f"{_fmt(r['shrink_ci'][1], '.1%')}]", f"{r['p_adjusted']:.2g} ({r['p_value']:.2g})", "yes" if r.get("significant") else "no",
                      f"{r['gap_after']:.4g}", ps, e("; ".join(r["warnings"]))])
-    parts.append("<h2>Which: ranking (held-out)</h2>" + _table(rows, ["effect", "shrink [95% CI]", "p", "significant",
+    parts.append("<h2>Which: ranking (held-out)</h2>" + _table(rows, ["effect", "shrink [95% CI]", "p adjusted (raw)", "significant",
                                                                        "gap after", "parameters [95% CI]", "warnings"]))
     if d.get("blackbox"):
         bb = d["blackbox"]
         parts.append(f"<p>black box ({e(bb['config']['model'])}, {bb['config']['hidden']} hidden): shrink "
-                     f"{bb['shrink']:.1%} (p = {bb['p_value']:.2g})</p>")
+                     f"{bb['shrink']:.1%} (adjusted p = {bb['p_adjusted']:.2g})</p>")
     if "ranking.png" in pngs:
         parts.append(_img(pngs, "ranking.png"))
     parts.append("<h2>How far</h2>")
@@ -301,13 +301,26 @@ def _img(pngs, name):
 
 
 def write_report(diag, out_dir, *, html: bool = True) -> dict:
-    """Write ``diagnosis.json`` (+ PNGs and ``report.html``) into ``out_dir``; returns the paths."""
+    """Write ``diagnosis.json``, ``heldout_errors.npz`` (per held-out window: ``e_before`` and
+    ``e_after:<candidate>``, the inputs of the significance test) and, with ``html``, the PNGs and
+    ``report.html`` into ``out_dir``; returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     p = out / "diagnosis.json"
     p.write_text(json.dumps(diag.data, indent=1, allow_nan=False))
     paths["json"] = p
+    a = diag.arrays
+    if a.get("e_before") is not None and a.get("results") is not None:
+        # per-window held-out errors: the decision can be re-derived (or tested otherwise) without refitting
+        cols = {"e_before": np.asarray(a["e_before"], float), "heldout": np.asarray(a["heldout"], int)}
+        for k, r in a["results"].items():
+            cols[f"e_after:{k}"] = np.asarray(r["e"], float)
+        if a.get("blackbox_e") is not None:
+            cols["e_after:blackbox"] = np.asarray(a["blackbox_e"], float)
+        p = out / "heldout_errors.npz"
+        np.savez(p, **cols)
+        paths["heldout_errors"] = p
     if html:
         pngs = _plots(diag)
         for name, b in pngs.items():

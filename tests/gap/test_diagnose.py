@@ -88,6 +88,25 @@ def test_push_is_an_external_disturbance(tmp_path):
     assert abs(p["external_disturbance[pulse0.hinge]"] - 3.0) < 0.3
 
 
+@pytest.mark.slow
+def test_saturation_acting_in_few_windows_is_named(tmp_path):
+    # the motor clips at 0.6 N·m under a ±1.5 N·m multisine: only the windows with clipped peaks
+    # differ (12 of 21 held out); the others carry no evidence either way. A window-level test
+    # cannot go below 2^-k for k such windows: at 1.1 N·m only 2 held-out windows clip (p >= 1/4)
+    effs = ("actuator_saturation", "actuator_gain", "body_mass", "joint_viscous_damping", "actuator_bias",
+            "armature", "sensor_bias", "joint_coulomb_friction", "com_offset", "actuator_delay")
+    T = int(20.0 / DT)
+    U = excitation(T, DT, 1, 1.5, seed=27)
+    lg = simulate_log(PEND, U, DT, qpos_noise=2e-4, qvel_noise=5e-3, seed=7,
+                      fields={"actuator_forcerange": [[-0.6, 0.6]], "actuator_forcelimited": [1]})
+    p = save_npz(tmp_path / "sat.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    d = diagnose(PEND, [p], _cfg(effects=effs))
+    assert d.best_effect == "actuator_saturation", d.summary()
+    top = d.ranking[0]
+    assert top["shrink"] > 0.8 and top["p_adjusted"] < 0.01
+    assert abs(top["params"]["actuator_saturation[motor]"] - 0.6) < 0.03
+
+
 def test_cli_writes_json_and_html(tmp_path):
     from ddc.gap.cli import main
 
@@ -113,6 +132,16 @@ def test_cli_writes_json_and_html(tmp_path):
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "joint_viscous_damping" in html
     assert (out / "horizon.png").stat().st_size > 1000 and (out / "ranking.png").exists()
+    # the per-window held-out errors reproduce the family-adjusted p-values of the decision
+    from ddc.gap.fit import maxt_pvalues
+
+    z = np.load(out / "heldout_errors.npz")
+    fam = [r for r in data["ranking"] if r.get("status") == "fitted"]
+    assert len(z["e_before"]) == data["splits"]["heldout_windows"]
+    p_raw, p_adj = maxt_pvalues(z["e_before"], np.stack([z[f"e_after:{r['effect']}"] for r in fam]),
+                                seed=data["config"]["seed"])
+    np.testing.assert_allclose(p_adj, [r["p_adjusted"] for r in fam], rtol=1e-12)
+    np.testing.assert_allclose(p_raw, [r["p_value"] for r in fam], rtol=1e-12)
 
 
 def test_cli_reports_bad_log(tmp_path, capsys):
@@ -126,14 +155,13 @@ def test_cli_reports_bad_log(tmp_path, capsys):
 
 def test_heldout_power_note_flags_splits_too_small_for_significance():
     from ddc.gap.diagnose import heldout_power_note
+    from ddc.gap.fit import maxt_pvalues
 
-    # 8 held-out windows (an 8 s log in 0.3 s windows): min one-sided exact Wilcoxon p = 2^-8 = 0.0039,
-    # above 0.01 / 13; the diagnosis could never be anything but "none"/"unexplained"
-    note = heldout_power_note(8, 0.01, 13)
-    assert note and "8 held-out windows" in note and ">= 11 held-out windows" in note
-    assert heldout_power_note(11, 0.01, 13) is None  # 2^-11 = 4.9e-4 < 7.7e-4
-    assert heldout_power_note(10, 0.01, 13) is not None  # 2^-10 = 9.8e-4 >= 7.7e-4
-    from scipy import stats
-
-    p = stats.wilcoxon(np.arange(1.0, 9.0), alternative="greater").pvalue  # all 8 differences positive
-    assert p == 2.0 ** -8
+    # 6 held-out windows: the one-sided sign-flip p-value is at least 2^-6 = 0.016 > 0.01, so the
+    # diagnosis could never be anything but "none"/"unexplained"
+    note = heldout_power_note(6, 0.01)
+    assert note and "6 held-out windows" in note and ">= 7 held-out windows" in note
+    assert heldout_power_note(7, 0.01) is None  # 2^-7 = 0.0078 < 0.01
+    e0 = np.arange(1.0, 7.0)
+    p_raw, p_adj = maxt_pvalues(e0, (0.01 * e0)[None])  # every window improved 100x
+    assert p_raw[0] == p_adj[0] == 2.0 ** -6

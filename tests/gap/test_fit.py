@@ -7,7 +7,7 @@ from ddc._paths import asset
 from ddc.gap.dataset import build_dataset
 from ddc.gap.diagnose import _free_idx, get_plant
 from ddc.gap.effects import build_layout
-from ddc.gap.fit import FitConfig, fit_candidate, initial_points, paired_pvalue
+from ddc.gap.fit import FitConfig, fit_candidate, initial_points, maxt_pvalues, paired_pvalue, signflip_pvalue
 from ddc.gap.localize import host_pass
 from ddc.gap.logs import load_log, save_npz
 from ddc.gap.synth import excitation, simulate_log
@@ -86,6 +86,56 @@ def test_paired_pvalue():
     # heavy-tailed improvements in every window are significant (a t-test would have no power)
     heavy = np.exp(3 * rng.standard_normal(18))
     assert paired_pvalue(heavy, 0.01 * heavy) < 1e-4
+
+
+def test_maxt_keeps_power_for_an_effect_in_few_windows():
+    """One candidate removes 95 % of the error in 8 of 21 windows; 11 others change nothing.
+
+    The family-adjusted p-value stays at the single-test value, below alpha = 0.01, where a
+    Bonferroni correction of the exact Wilcoxon p-value over the 12 candidates cannot pass."""
+    from scipy import stats
+
+    rng = np.random.default_rng(0)
+    e0 = rng.gamma(2.0, 1.0, 21)
+    E = np.tile(e0, (12, 1)) * (1 + 1e-4 * rng.standard_normal((12, 21)))
+    E[0, :8] *= 0.05
+    p_raw, p_adj = maxt_pvalues(e0, E)
+    assert p_adj[0] < 0.01 and p_adj[0] <= 1.05 * p_raw[0]
+    assert np.all(p_adj[1:] > 0.2)
+    w = stats.wilcoxon(e0 - E[0], alternative="greater").pvalue
+    assert w * 12 > 0.01  # the old rule: not significant
+    # a second, weaker candidate on the same windows keeps its own evidence (step-down)
+    E[1, :8] *= 0.5
+    p_raw, p_adj = maxt_pvalues(e0, E)
+    assert p_adj[1] < 0.01 and np.all(p_adj >= p_raw)
+
+
+def test_maxt_controls_familywise_error_under_the_null():
+    rng = np.random.default_rng(1)
+    hits = 0
+    n_rep = 300
+    for k in range(n_rep):
+        e0 = rng.gamma(2.0, 1.0, 21)
+        # correlated candidates of very different sizes, none better in expectation
+        common = rng.standard_normal(21)
+        E = e0 * np.exp((0.5 * common + rng.standard_normal((10, 21))) * rng.uniform(0.01, 1.0, (10, 1)))
+        hits += maxt_pvalues(e0, E, n_perm=2000, seed=k)[1].min() < 0.1
+    assert hits / n_rep < 0.1 + 3 * np.sqrt(0.1 * 0.9 / n_rep)
+
+
+def test_maxt_exact_enumeration_and_guards():
+    rng = np.random.default_rng(2)
+    e0 = rng.gamma(2.0, 1.0, 9)
+    e1 = e0 * np.exp(-rng.normal(0.3, 1.0, 9))
+    lr = np.log(e0 / e1)
+    flips = 1.0 - 2.0 * ((np.arange(2 ** 9)[:, None] >> np.arange(9)[None, :]) & 1)
+    brute = np.mean(flips @ lr >= lr.sum() - 1e-12)
+    assert signflip_pvalue(e0, e1) == pytest.approx(brute, abs=1e-15)
+    # a prediction that blew up is the worst window, not a dropped one; no change is no evidence
+    bad = e0.copy()
+    bad[0] = np.nan
+    assert signflip_pvalue(e0, bad) > 0.9
+    assert signflip_pvalue(e0, e0) == 1.0
 
 
 @pytest.mark.slow

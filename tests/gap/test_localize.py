@@ -49,6 +49,38 @@ def test_brief_push_is_localized_in_time(tmp_path):
     assert abs(where["joints"]["hinge"]["mean_force"][0]) < 0.05 * 3.0
 
 
+def _pulses(centres, amp, width):
+    """Raised-cosine pushes ``±amp·sin²(π(t − t0)/width)`` on [t0, t0 + width], alternating in sign
+    (the benchmark plant's shape)."""
+    def f(t, q, v):
+        out = 0.0
+        for i, c in enumerate(centres):
+            x = (t - c) / width
+            if 0.0 <= x <= 1.0:
+                out += (-1) ** i * amp * np.sin(np.pi * x) ** 2
+        return np.array([out])
+    return f
+
+
+def test_wide_weak_push_buried_in_sample_noise_is_found(tmp_path):
+    # a 0.35 s push whose implied force is, sample by sample, no larger than the noise of
+    # differentiated velocities (qvel noise 1e-2 rad/s at 100 Hz); a 20 ms energy average missed it
+    U = excitation(2000, DT, 1, 1.5, seed=9)
+    lg = simulate_log(PEND, U, DT, qfrc_fn=_pulses([8.0], -0.25, 0.35), qpos_noise=2e-4, qvel_noise=1e-2, seed=3)
+    where, ev, note = _where(tmp_path, PEND, lg, ["hinge"], ["motor"])
+    assert len(ev) == 1, note
+    assert ev[0]["t_start"] <= 8.175 <= ev[0]["t_end"]
+
+
+def test_recurrent_bursts_are_not_events(tmp_path):
+    # more bursts than disturbance slots is a recurrent residual (saturation, impacts), not pushes
+    U = excitation(2000, DT, 1, 1.5, seed=10)
+    lg = simulate_log(PEND, U, DT, qfrc_fn=_pulses([2.0, 4.5, 7.0, 9.5, 12.0, 14.5, 17.0], 1.0, 0.2),
+                      qpos_noise=2e-4, qvel_noise=5e-3, seed=4)
+    where, ev, note = _where(tmp_path, PEND, lg, ["hinge"], ["motor"])
+    assert ev == [] and "recurrent" in note and "7 runs" in note
+
+
 def test_gap_free_log_has_no_event(tmp_path):
     U = excitation(1500, DT, 1, 1.5, seed=8)
     lg = simulate_log(PEND, U, DT, qpos_noise=2e-4, qvel_noise=5e-3, seed=2)
