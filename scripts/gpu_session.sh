@@ -27,22 +27,35 @@ for j in $jobs; do
     cube)       timeout ${RDDP_TIMEOUT:-330} python3 -m experiments.rddp_cube --platform cuda --no-docs --out "$R/rddp_cube" 2>&1 | tee "$R/rddp_cube.log" | grep -v "^\s*$" | tail -n 8 ;;
     quad)       timeout ${RDDP_TIMEOUT:-330} python3 -m experiments.rddp_quadrotor --platform cuda --no-docs --out "$R/rddp_quadrotor" 2>&1 | tee "$R/rddp_quadrotor.log" | grep -v "^\s*$" | tail -n 8 ;;
     msweep)     timeout ${RDDP_TIMEOUT:-330} python3 -m experiments.rddp_samples --platform cuda --batched --no-docs --out "$R/rddp_samples" 2>&1 | tee "$R/rddp_samples.log" | grep -v "^\s*$" | tail -n 12 ;;
-    gapstart)   # withheld-effect benchmark cases on the host CPUs, CPU-only JAX, GAP_SHARDS processes of 2
-                # cores each (cores 2.. ; 0-1 stay for the GPU jobs); setsid so they outlive this command
+    gapstart)   # withheld-effect benchmark cases on the host CPUs, CPU-only JAX; setsid so they outlive this command.
+                # GAP_IDS (priority order) set: GAP_PROCS one-core processes, process k takes ids k, k+n, ... in
+                # that order, one benchmark call per id; otherwise GAP_SHARDS two-core --shard processes (cores 2..)
                 G=${GAP_OUT:-/tmp/gapbench}; mkdir -p "$G"
                 python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --generate-only --out "$G" --no-progress > "$R/gapgen.log" 2>&1
-                n=${GAP_SHARDS:-7}
-                for k in $(seq 0 $((n - 1))); do
-                  JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((2 + 2 * k)),$((3 + 2 * k)) \
-                    python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --out "$G" --shard $k/$n --no-progress \
-                    > "$G/shard$k.log" 2>&1 < /dev/null &
-                done; sleep 2; echo "started $n gap shards" ;;
+                tail -n 2 "$R/gapgen.log"
+                if [ -n "${GAP_IDS:-}" ]; then
+                  read -r -a ids <<< "$GAP_IDS"; n=${GAP_PROCS:-15}
+                  for k in $(seq 0 $((n - 1))); do
+                    mine=""; for ((i = k; i < ${#ids[@]}; i += n)); do mine="$mine ${ids[$i]}"; done
+                    [ -z "$mine" ] && continue
+                    JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((1 + k % 15)) bash -c \
+                      "for id in $mine; do python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --out $G --only \$id --no-progress; done" \
+                      > "$G/shard$k.log" 2>&1 < /dev/null &
+                  done
+                else
+                  n=${GAP_SHARDS:-7}
+                  for k in $(seq 0 $((n - 1))); do
+                    JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((2 + 2 * k)),$((3 + 2 * k)) \
+                      python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --out "$G" --shard $k/$n --no-progress \
+                      > "$G/shard$k.log" 2>&1 < /dev/null &
+                  done
+                fi; sleep 2; echo "started $n gap processes" ;;
     gapcollect) G=${GAP_OUT:-/tmp/gapbench}
                 end=$(( $(date +%s) + ${GAP_WAIT:-0} ))
                 while pgrep -f "benchmarks.gap_benchmark" > /dev/null && [ $(date +%s) -lt $end ]; do sleep 10; done
-                pkill -f "benchmarks.gap_benchmark"; sleep 1
+                [ "${GAP_KILL:-1}" = 1 ] && { pkill -f "benchmarks.gap_benchmark"; sleep 1; }
                 ls "$G/predictions" | wc -l; tail -n 3 "$G"/shard*.log
-                (cd "$G" && md5sum cases/*/log.npz > md5.txt; tar czf "$R/gap.tar.gz" labels.json md5.txt predictions cases/*/diagnosis/diagnosis.json shard*.log) ;;
+                (cd "$G" && md5sum cases/*/log.npz > md5.txt; tar czf "$R/gap.tar.gz" labels.json md5.txt predictions cases/*/diagnosis/diagnosis.json cases/*/diagnosis/heldout_errors.npz shard*.log) ;;
     *) echo "unknown job $j" ;;
   esac
 done
