@@ -18,9 +18,11 @@ Data and nominal models: ``ddc/gap/realdata.py`` (converted extracts in ``assets
 For each diagnosis the script records the ranking, the verdict, the held-out gap before/after and
 its shrink for the best effects, and the fitted Coulomb/viscous values next to the published ones.
 
-Run: ``python -m experiments.gap_real --out experiments/results/gap_real [--quick]``
+Run: ``python -m experiments.gap_real --out experiments/results/gap_real [--quick] [--only a,b]``
 (``--quick``: kp 400 only and MultiArm id0 + vad0). Writes ``results.json``, ``results.md`` and
-each diagnosis' own report under ``<out>/<name>/``.
+each diagnosis' own report and ``summary.json`` under ``<out>/<name>/``; results are rebuilt from
+all summaries present, so ``--only`` runs in separate processes can share ``--out``
+(``--report-only`` rebuilds them).
 """
 from __future__ import annotations
 
@@ -107,42 +109,76 @@ def _diagnose(name: str, model: Path, log_paths, out: Path, options: dict) -> di
     return s
 
 
-def run(out, *, quick: bool = False, options: dict | None = None) -> dict:
+# the MultiArm free swing is ~6 s long: 0.3 s windows left 6 held-out windows, too few for any
+# effect to be significant (diagnose.heldout_power_note); 0.1 s windows give 18
+FREESWING_WINDOW_S = 0.1
+
+
+def _items(quick: bool) -> list:
+    """``(name, group, key, model, logs, options, fitted)`` per diagnosis, in run order."""
+    items = []
+    for kp in ((400,) if quick else R.BAM_KPS):
+        items.append((f"bam_kp{kp}", "bam", f"kp{kp}", lambda kp=kp: R.bam_model_path(kp),
+                      lambda kp=kp: [p for p, mt in R.bam_extract_logs(kp, torque=True)], {},
+                      {"fitted_coulomb": ("joint_coulomb_friction", "servo"),
+                       "fitted_viscous": ("joint_viscous_damping", "servo")}))
+    if not quick:
+        items.append(("bam_torque_off", "bam", "torque_off", lambda: R.bam_model_path(torque=False),
+                      lambda: [p for p, mt in R.bam_extract_logs(None, torque=False)], {},
+                      {"fitted_coulomb": ("joint_coulomb_friction", "servo"),
+                       "fitted_viscous": ("joint_viscous_damping", "servo")}))
+
+    def ma_logs():
+        its = R.multiarm_extract_logs(("id", "vad"))
+        return [p for p, m in its if not quick or m["index"] == 0]
+
+    items.append(("multiarm", "multiarm", "runs", R.multiarm_model_path, ma_logs, {},
+                  {"fitted_coulomb": ("joint_coulomb_friction", "theta"),
+                   "fitted_viscous_extra": ("joint_viscous_damping", "theta")}))
+    if not quick:
+        items.append(("multiarm_freeswing", "multiarm", "freeswing", R.multiarm_model_path,
+                      lambda: [p for p, _ in R.multiarm_extract_logs(("freeswing",))],
+                      {"window_s": FREESWING_WINDOW_S}, {"fitted_coulomb": ("joint_coulomb_friction", "theta")}))
+    return items
+
+
+def run(out, *, quick: bool = False, options: dict | None = None, only=None) -> dict:
+    """Run the diagnoses (``only``: these names) and rebuild ``results.json``/``results.md`` from
+    every ``<out>/<name>/summary.json`` present, so separate processes can share ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     options = dict(options or {})
-    published = {m: R.bam_params(m) for m in ("m1", "m2", "m3", "m4", "m5", "m6")}
-    res = {"bam": {}, "multiarm": {}, "published": {"bam": published, "multiarm": R.multiarm_params()}}
-    kps = (400,) if quick else R.BAM_KPS
-    for kp in kps:
-        logs = [p for p, mt in R.bam_extract_logs(kp, torque=True)]
-        s = _diagnose(f"bam_kp{kp}", R.bam_model_path(kp), logs, out, options)
-        s["fitted_coulomb"] = _fitted(s, "joint_coulomb_friction", "servo") if "ranking" in s else None
-        s["fitted_viscous"] = _fitted(s, "joint_viscous_damping", "servo") if "ranking" in s else None
-        res["bam"][f"kp{kp}"] = s
-    if not quick:
-        logs = [p for p, mt in R.bam_extract_logs(None, torque=False)]
-        s = _diagnose("bam_torque_off", R.bam_model_path(torque=False), logs, out, options)
-        s["fitted_coulomb"] = _fitted(s, "joint_coulomb_friction", "servo") if "ranking" in s else None
-        s["fitted_viscous"] = _fitted(s, "joint_viscous_damping", "servo") if "ranking" in s else None
-        res["bam"]["torque_off"] = s
-    splits = ("id", "vad")
-    items = R.multiarm_extract_logs(splits)
-    if quick:
-        items = [it for it in items if it[1]["index"] == 0]
-    s = _diagnose("multiarm", R.multiarm_model_path(), [p for p, _ in items], out, options)
-    s["fitted_coulomb"] = _fitted(s, "joint_coulomb_friction", "theta") if "ranking" in s else None
-    s["fitted_viscous_extra"] = _fitted(s, "joint_viscous_damping", "theta") if "ranking" in s else None
-    res["multiarm"]["runs"] = s
-    if not quick:
-        fs = R.multiarm_extract_logs(("freeswing",))
-        s = _diagnose("multiarm_freeswing", R.multiarm_model_path(), [p for p, _ in fs], out, options)
-        s["fitted_coulomb"] = _fitted(s, "joint_coulomb_friction", "theta") if "ranking" in s else None
-        res["multiarm"]["freeswing"] = s
+    items = _items(quick)
+    names = [it[0] for it in items]
+    if only:
+        bad = sorted(set(only) - set(names))
+        if bad:
+            raise ValueError(f"unknown diagnosis name(s) {bad}; known: {names}")
+    for name, group, key, model, logs, opts, fitted in items:
+        if only and name not in only:
+            continue
+        s = _diagnose(name, model(), logs(), out, {**options, **opts})
+        for field, (eff, tgt) in fitted.items():
+            s[field] = _fitted(s, eff, tgt) if "ranking" in s else None
+        s["options"] = {**options, **opts}
+        (out / name).mkdir(parents=True, exist_ok=True)
+        (out / name / "summary.json").write_text(json.dumps(_jsonable(s), indent=1, default=str))
+    return report(out, quick=quick, options=options)
+
+
+def report(out, *, quick: bool = False, options: dict | None = None) -> dict:
+    """``results.json`` and ``results.md`` from the summaries found under ``out``."""
     import jax
     import mujoco
 
-    res["config"] = {"quick": quick, "options": options}
+    out = Path(out)
+    published = {m: R.bam_params(m) for m in ("m1", "m2", "m3", "m4", "m5", "m6")}
+    res = {"bam": {}, "multiarm": {}, "published": {"bam": published, "multiarm": R.multiarm_params()}}
+    for name, group, key, *_ in _items(quick):
+        p = out / name / "summary.json"
+        if p.exists():
+            res[group][key] = json.loads(p.read_text())
+    res["config"] = {"quick": quick, "options": dict(options or {})}
     res["versions"] = {"python": sys.version.split()[0], "jax": jax.__version__, "mujoco": mujoco.__version__,
                        "numpy": np.__version__}
     res["machine"] = {"node": platform.node(), "cpu_count": os.cpu_count(), "backend": jax.default_backend()}
@@ -194,8 +230,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="experiments.gap_real", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="experiments/results/gap_real")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", default=None, help="comma-separated diagnosis names (bam_kp100, ..., bam_torque_off, "
+                                                 "multiarm, multiarm_freeswing); results are rebuilt from all present")
+    ap.add_argument("--report-only", action="store_true", help="rebuild results.json/.md from the summaries in --out")
     args = ap.parse_args(argv)
-    run(args.out, quick=args.quick)
+    if args.report_only:
+        report(args.out, quick=args.quick)
+    else:
+        run(args.out, quick=args.quick, only=args.only.split(",") if args.only else None)
     return 0
 
 

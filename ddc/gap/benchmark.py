@@ -1062,16 +1062,14 @@ def resolve_asset_path(path) -> str:
 
 def default_diagnose(case: Mapping, out_dir: Path, options: Mapping):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
-    ``diagnosis.json`` next to the case. ``options``: ``DiagnoseConfig`` fields."""
+    ``diagnosis.json`` and ``heldout_errors.npz`` next to the case. ``options``: ``DiagnoseConfig`` fields."""
     from ddc import gap
 
     cfg = gap.DiagnoseConfig(**{"progress": False, **dict(options)})
     model = resolve_asset_path(case["model"])
     logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
     diag = gap.diagnose(model, logs, cfg)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "diagnosis.json").write_text(json.dumps(diag.data, indent=1, default=str))
+    diag.write(out_dir, html=False)  # diagnosis.json + heldout_errors.npz (re-scoring without refitting)
     return diag.data
 
 

@@ -89,6 +89,8 @@ class DiagnoseConfig:
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
     blackbox, blackbox_steps, blackbox_hidden: the GRU residual model.
+    scale_noise_ratio: each dimension's scale is at least this many times its noise level
+      (measurement + propagated over a window by the nominal model); 0 turns the floor off.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -109,6 +111,7 @@ class DiagnoseConfig:
     min_pair_gain: float = 0.10
     unexplained_ratio: float = 0.75
     unexplained_floor_ratio: float = 20.0
+    scale_noise_ratio: float = 30.0
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -277,6 +280,36 @@ def _estimate_unmeasured(ds: Dataset, plant: Plant, theta, iters: int = 5) -> li
     return notes
 
 
+def _raise_noise_dominated_scales(ds, plant, theta, w, ratio: float, seed: int) -> list:
+    r"""Floor each dimension's scale at ``ratio`` × its noise level, measurement and propagated:
+    :math:`\sigma_d \leftarrow \max(\sigma_d, r\sqrt{n_d^2 + p_d})`, with :math:`p_d` the mean
+    squared change of the nominal window predictions when the window initial states are perturbed
+    by the measurement noise (one draw per window; its own RNG, so the later noise-floor draws do
+    not change). The dataset already floors :math:`\sigma_d` at 10 × the measurement noise; a
+    floating base on contacts (a car's roll and pitch rates) amplifies initial-state noise several
+    times over a window, and those dimensions, at the noise level, then outweighed the ones an
+    effect changes (rc_car: a payload's fit removed 80–93 % of the error in the speeds and wheel
+    spins, 11 % of the total). Returns notes (nothing when no scale changes)."""
+    if not ratio or ratio <= 0 or w.n == 0:
+        return []
+    rng = np.random.default_rng(seed + 7919)
+    nq = len(ds.out_qpos)
+    ys_ref, _ = plant.predict(theta, w)
+    pert = w._replace(qpos0=w.qpos0.copy(), qvel0=w.qvel0.copy())
+    pert.qpos0[:, ds.out_qpos] += rng.standard_normal((w.n, nq)) * ds.noise[:nq]
+    pert.qvel0[:, ds.out_qvel] += rng.standard_normal((w.n, len(ds.out_qvel))) * ds.noise[nq:]
+    ys_p, _ = plant.predict(theta, pert)
+    prop = np.sum((ys_p - ys_ref) ** 2 * w.mask, (0, 1)) / np.maximum(w.mask.sum((0, 1)), 1)
+    level = ratio * np.sqrt(ds.noise ** 2 + np.where(np.isfinite(prop), prop, 0.0))
+    up = level > ds.sig
+    if not up.any():
+        return []
+    ds.sig = np.maximum(ds.sig, level)
+    return [f"noise-dominated dimensions: the scale of {[d for d, u in zip(ds.dims, up) if u]} is raised to "
+            f"{ratio:g}x their noise level (measurement plus initial-state noise propagated through the nominal "
+            f"model), so errors at the noise level do not outweigh the dimensions an effect changes"]
+
+
 def _set(a, idx, vals):
     a = np.array(a, float)
     if len(idx):
@@ -374,6 +407,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     notes += _estimate_unmeasured(ds, plant, theta0)
     all_w = np.arange(ds.n_windows)
     w_all = ds.windows(all_w, plant.Ph)
+    notes += _raise_noise_dominated_scales(ds, plant, theta0, w_all, cfg.scale_noise_ratio, cfg.seed)
     e0_all, err2_all = window_errors(plant, theta0, w_all, ds.sig)
     onestep = one_step(plant, ds, theta0)
     host = host_pass(m, ds, onestep)

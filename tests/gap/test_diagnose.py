@@ -165,3 +165,32 @@ def test_heldout_power_note_flags_splits_too_small_for_significance():
     e0 = np.arange(1.0, 7.0)
     p_raw, p_adj = maxt_pvalues(e0, (0.01 * e0)[None])  # every window improved 100x
     assert p_raw[0] == p_adj[0] == 2.0 ** -6
+
+
+def test_noise_dominated_scales_are_raised():
+    """A dimension whose window prediction amplifies initial-state noise gets a scale of at least
+    ``ratio`` × its noise level; the others keep theirs."""
+    from types import SimpleNamespace
+
+    from ddc.gap.diagnose import _raise_noise_dominated_scales
+    from ddc.gap.simulate import Windows
+
+    N, W = 40, 10
+    rng = np.random.default_rng(0)
+    w = Windows(qpos0=rng.standard_normal((N, 1)), qvel0=rng.standard_normal((N, 1)), uhist=np.zeros((N, W, 1)),
+                t0=np.zeros(N), y=np.zeros((N, W, 2)), mask=np.ones((N, W, 2)), weight=np.ones(N))
+
+    class Plant:  # y = (q0, 20·v0) over the window: velocity noise is amplified 20x in dim 1
+        def predict(self, theta, win):
+            ys = np.stack([np.repeat(win.qpos0, W, 1), 20 * np.repeat(win.qvel0, W, 1)], -1)
+            return ys, None
+
+    ds = SimpleNamespace(out_qpos=[0], out_qvel=[0], noise=np.array([1e-3, 1e-2]), sig=np.array([1.0, 1.0]),
+                         dims=["qpos:a", "qvel:a"])
+    notes = _raise_noise_dominated_scales(ds, Plant(), None, w, 30.0, 0)
+    assert ds.sig[0] == 1.0  # 30 x 1e-3 < 1: unchanged
+    # dim 1: sqrt(noise^2 + prop) with prop ~ (20 * 1e-2)^2 -> 30 * 0.2 = 6
+    assert 5.0 < ds.sig[1] < 7.0
+    assert notes and "qvel:a" in notes[0] and "qpos:a" not in notes[0]
+    ds.sig = np.array([1.0, 10.0])
+    assert _raise_noise_dominated_scales(ds, Plant(), None, w, 30.0, 0) == [] and ds.sig[1] == 10.0
