@@ -35,7 +35,10 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   the black box) by the step-down max-T procedure (``ddc.gap.fit.maxt_pvalues``) at ``alpha``;
   its shrink is at least ``min_shrink`` and its absolute gain ``gap_before − gap_after`` is at
   least ``min_gain_floor`` noise floors. ``external_disturbance`` is tested by its F-test (below),
-  Bonferroni-corrected by the family size. Max-T replaced Bonferroni over the family: effects that
+  Bonferroni-corrected by the family size, and needs a shrink of ``disturbance_min_shrink`` (0.9):
+  its pulses are fitted on the very windows they explain, so a push must explain its gap nearly
+  whole. A persistent effect that only crosses the event threshold at a few moments (Stribeck
+  friction at some reversals) gave pulses 57–63 % shrink; the benchmark's pushes gave ≥ 98 %. Max-T replaced Bonferroni over the family: effects that
   act in a few windows (saturation, pushes) had exact p ≈ 3e-3, which can never pass 0.01/12,
   although their fits removed 95–99.7 % of the held-out gap.
 * Candidates are ranked by ``shrink − complexity_penalty × n_params`` (an effect must buy
@@ -89,6 +92,8 @@ class DiagnoseConfig:
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
     blackbox, blackbox_steps, blackbox_hidden: the GRU residual model.
+    disturbance_min_shrink: the held-out shrink ``external_disturbance`` needs to be significant
+      (its pulses are fitted on the windows they explain; see the module docstring).
     scale_noise_ratio: each dimension's scale is at least this many times its noise level
       (measurement + propagated over a window by the nominal model); 0 turns the floor off.
     mapping, resample: passed to ``load_log`` for logs given as paths.
@@ -112,6 +117,7 @@ class DiagnoseConfig:
     unexplained_ratio: float = 0.75
     unexplained_floor_ratio: float = 20.0
     scale_noise_ratio: float = 30.0
+    disturbance_min_shrink: float = 0.9
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -550,7 +556,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     n_pairs = max(1, len(pairs))
 
     def significant(r):
-        return bool(r["p_adjusted"] < cfg.alpha and r["shrink"] >= cfg.min_shrink and
+        # pulses are fitted on the windows they explain, so a push must explain its gap nearly whole
+        ms = cfg.disturbance_min_shrink if r.get("effect") == "external_disturbance" else cfg.min_shrink
+        return bool(r["p_adjusted"] < cfg.alpha and r["shrink"] >= ms and
                     (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)
 
     for r in singles:
@@ -619,7 +627,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests, "rules": {
                     "significant": f"one-sided sign-flip test of the summed log held-out window-error ratio, "
                                    f"step-down max-T adjusted over {len(rows)} candidates (singles, pairs, black box) "
-                                   f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni); "
+                                   f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni) "
+                                   f"and shrink >= {cfg.disturbance_min_shrink}; "
                                    f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
                     "score": f"shrink - {cfg.complexity_penalty} x n_params",
                     "pairs": f"tried when best single shrink < {cfg.pair_threshold}; kept if significant, better "

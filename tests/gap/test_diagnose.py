@@ -107,6 +107,24 @@ def test_saturation_acting_in_few_windows_is_named(tmp_path):
     assert abs(top["params"]["actuator_saturation[motor]"] - 0.6) < 0.03
 
 
+@pytest.mark.slow
+def test_stribeck_bursts_are_not_named_a_push(tmp_path):
+    """Benchmark case pendulum-0-003: a stiction bump (not in the library) crosses the event
+    threshold at two reversals; pulses fitted there explain 57 % of the held-out gap, not a
+    push's whole gap, so external_disturbance must not be named (it was, before
+    ``disturbance_min_shrink``)."""
+    from ddc.gap import benchmark as B
+
+    spec = [s for s in B.plan(["pendulum"], 20, 0) if s.case_id == "pendulum-0-003"][0]
+    B.generate_case(spec, tmp_path)
+    case = json.loads((tmp_path / "cases" / spec.case_id / "case.json").read_text())
+    assert spec.kind == "not_in_library"
+    data = B.default_diagnose(case, tmp_path / "diag", {})
+    dist = [r for r in data["ranking"] if r["effect"] == "external_disturbance"][0]
+    assert dist.get("status") == "fitted" and 0.3 < dist["shrink"] < 0.9  # the situation the rule is for
+    assert not dist["significant"] and data["best_effect"] != "external_disturbance"
+
+
 def test_cli_writes_json_and_html(tmp_path):
     from ddc.gap.cli import main
 
