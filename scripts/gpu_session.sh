@@ -53,10 +53,21 @@ for j in $jobs; do
                       > "$G/shard$k.log" 2>&1 < /dev/null &
                   done
                 fi; sleep 2; echo "started $n gap processes" ;;
+    realstart)  # experiments.gap_real diagnoses in background processes (REAL_GROUPS: space-separated groups of
+                # comma-separated names), one core each from REAL_CORE0 up; collected by gapcollect
+                RO=${REAL_OUT:-/tmp/gapreal}; mkdir -p "$RO"; c=${REAL_CORE0:-13}
+                for grp in ${REAL_GROUPS:-"bam_kp100,bam_kp800 bam_kp200,bam_torque_off bam_kp400,multiarm_freeswing multiarm"}; do
+                  JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((c % 16)) \
+                    python3 -m experiments.gap_real --out "$RO" --only "$grp" > "$RO/${grp//,/_}.log" 2>&1 < /dev/null &
+                  c=$((c + 1))
+                done; sleep 2; echo "started gap_real groups" ;;
     gapcollect) G=${GAP_OUT:-/tmp/gapbench}
                 end=$(( $(date +%s) + ${GAP_WAIT:-0} ))
-                while pgrep -f "benchmarks.gap_benchmark" > /dev/null && [ $(date +%s) -lt $end ]; do sleep 10; done
-                [ "${GAP_KILL:-1}" = 1 ] && { pkill -f "benchmarks.gap_benchmark"; sleep 1; }
+                while pgrep -f "benchmarks.gap_benchmark|experiments.gap_real" > /dev/null && [ $(date +%s) -lt $end ]; do sleep 10; done
+                [ "${GAP_KILL:-1}" = 1 ] && { pkill -f "benchmarks.gap_benchmark|experiments.gap_real"; sleep 1; }
+                RO=${REAL_OUT:-/tmp/gapreal}
+                [ -d "$RO" ] && (cd "$RO" && python3 -m experiments.gap_real --out "$RO" --report-only > /dev/null 2>&1; \
+                  tar czf "$R/gapreal.tar.gz" .)
                 ls "$G/predictions" | wc -l; tail -n 3 "$G"/shard*.log
                 (cd "$G" && md5sum cases/*/log.npz > md5.txt; tar czf "$R/gap.tar.gz" labels.json md5.txt predictions cases/*/diagnosis/diagnosis.json cases/*/diagnosis/heldout_errors.npz shard*.log) ;;
     *) echo "unknown job $j" ;;
