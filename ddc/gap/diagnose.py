@@ -286,6 +286,18 @@ def _estimate_unmeasured(ds: Dataset, plant: Plant, theta, iters: int = 5) -> li
     return notes
 
 
+def _noise_propagation(ds, plant, theta, w, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Per output dimension ``(Σ Δ², Σ mask)`` of the change ``Δ`` of the window predictions when
+    the window initial states are perturbed by the measurement noise (one draw per window)."""
+    nq = len(ds.out_qpos)
+    ys_ref, _ = plant.predict(theta, w)
+    pert = w._replace(qpos0=w.qpos0.copy(), qvel0=w.qvel0.copy())
+    pert.qpos0[:, ds.out_qpos] += rng.standard_normal((w.n, nq)) * ds.noise[:nq]
+    pert.qvel0[:, ds.out_qvel] += rng.standard_normal((w.n, len(ds.out_qvel))) * ds.noise[nq:]
+    ys_p, _ = plant.predict(theta, pert)
+    return np.sum((ys_p - ys_ref) ** 2 * w.mask, (0, 1)), np.sum(w.mask, (0, 1))
+
+
 def _raise_noise_dominated_scales(ds, plant, theta, w, ratio: float, seed: int) -> list:
     r"""Floor each dimension's scale at ``ratio`` × its noise level, measurement and propagated:
     :math:`\sigma_d \leftarrow \max(\sigma_d, r\sqrt{n_d^2 + p_d})`, with :math:`p_d` the mean
@@ -298,14 +310,8 @@ def _raise_noise_dominated_scales(ds, plant, theta, w, ratio: float, seed: int) 
     spins, 11 % of the total). Returns notes (nothing when no scale changes)."""
     if not ratio or ratio <= 0 or w.n == 0:
         return []
-    rng = np.random.default_rng(seed + 7919)
-    nq = len(ds.out_qpos)
-    ys_ref, _ = plant.predict(theta, w)
-    pert = w._replace(qpos0=w.qpos0.copy(), qvel0=w.qvel0.copy())
-    pert.qpos0[:, ds.out_qpos] += rng.standard_normal((w.n, nq)) * ds.noise[:nq]
-    pert.qvel0[:, ds.out_qvel] += rng.standard_normal((w.n, len(ds.out_qvel))) * ds.noise[nq:]
-    ys_p, _ = plant.predict(theta, pert)
-    prop = np.sum((ys_p - ys_ref) ** 2 * w.mask, (0, 1)) / np.maximum(w.mask.sum((0, 1)), 1)
+    d2, cnt = _noise_propagation(ds, plant, theta, w, np.random.default_rng(seed + 7919))
+    prop = d2 / np.maximum(cnt, 1)
     level = ratio * np.sqrt(ds.noise ** 2 + np.where(np.isfinite(prop), prop, 0.0))
     up = level > ds.sig
     if not up.any():
@@ -455,12 +461,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     # noise floor
     nq_out = len(ds.out_qpos)
     tgt = float(np.mean((ds.noise / ds.sig) ** 2))
-    ys_ref, _ = plant.predict(theta0, w_ho)
-    pert = w_ho._replace(qpos0=w_ho.qpos0.copy(), qvel0=w_ho.qvel0.copy())
-    pert.qpos0[:, ds.out_qpos] += rng.standard_normal((w_ho.n, nq_out)) * ds.noise[:nq_out]
-    pert.qvel0[:, ds.out_qvel] += rng.standard_normal((w_ho.n, len(ds.out_qvel))) * ds.noise[nq_out:]
-    ys_p, _ = plant.predict(theta0, pert)
-    prop = float(np.sum(((ys_p - ys_ref) / ds.sig) ** 2 * w_ho.mask) / max(w_ho.mask.sum(), 1))
+    d2, cnt = _noise_propagation(ds, plant, theta0, w_ho, rng)
+    prop = float(np.sum(d2 / ds.sig ** 2) / max(cnt.sum(), 1))
     floor = tgt + prop
 
     # ---- fit candidates
