@@ -56,7 +56,8 @@ for j in $jobs; do
     realstart)  # experiments.gap_real diagnoses in background processes (REAL_GROUPS: space-separated groups of
                 # comma-separated names), one core each from REAL_CORE0 up; collected by gapcollect
                 RO=${REAL_OUT:-/tmp/gapreal}; mkdir -p "$RO"; c=${REAL_CORE0:-13}
-                for grp in ${REAL_GROUPS:-"bam_kp100,bam_kp800 bam_kp200,bam_torque_off bam_kp400,multiarm_freeswing multiarm"}; do
+                groups=${REAL_GROUPS:-bam_kp100,bam_kp800 bam_kp200,bam_torque_off bam_kp400,multiarm_freeswing multiarm}
+                for grp in $groups; do
                   JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((c % 16)) \
                     python3 -m experiments.gap_real --out "$RO" --only "$grp" > "$RO/${grp//,/_}.log" 2>&1 < /dev/null &
                   c=$((c + 1))
