@@ -80,6 +80,17 @@ def _fitted(summary: dict, effect: str, target: str) -> float | None:
     return None
 
 
+def _commit() -> str | None:
+    """The checkout's git commit (results name the code that produced them), or None."""
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=10).stdout.strip() or None
+    except Exception:  # not a checkout, or no git
+        return None
+
+
 def _diagnose(name: str, model: Path, log_paths, out: Path, options: dict) -> dict:
     from ddc import gap
 
@@ -102,6 +113,7 @@ def _diagnose(name: str, model: Path, log_paths, out: Path, options: dict) -> di
 
         s = {"error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-2000:]}
     s["wall_s"] = time.perf_counter() - t0
+    s["commit"] = _commit()
     s["model"] = str(model)
     s["logs"] = [str(p) for p in log_paths]
     print(f"[{name}] {json.dumps({k: s[k] for k in ('verdict', 'wall_s') if k in s})} "
@@ -222,6 +234,9 @@ def markdown(res: dict) -> str:
           "| logs | verdict | top effects (held-out shrink) | fitted Coulomb [N·m] | wall [s] |", "| --- | --- | --- | --- | --- |"]
     for k, s in res["multiarm"].items():
         L.append(f"| {k} | {s.get('verdict')} | {top(s)} | {num(s.get('fitted_coulomb'))} | {s.get('wall_s', 0):.0f} |")
+    commits = {f"{g}/{k}": s.get("commit") or "unknown" for g in ("bam", "multiarm") for k, s in res[g].items()}
+    if len(set(commits.values())) > 1:
+        L += ["", "Rows come from different commits: " + ", ".join(f"{k}: `{c}`" for k, c in commits.items()) + "."]
     L.append("")
     return "\n".join(L)
 
