@@ -35,11 +35,11 @@ Modules: ``logs`` (formats, validation), ``effects`` (library, θ layout, priors
 uncertainty, tests), ``blackbox`` (GRU residual model), ``diagnose`` (pipeline, decision rules),
 ``report`` (JSON/HTML/plots), ``synth`` (synthetic logs from MuJoCo C), ``cli``.
 """
-from ddc.gap.diagnose import DiagnoseConfig, Diagnosis, diagnose, resolve_model
+from ddc.gap.diagnose import DiagnoseConfig, Diagnosis, diagnose, redecide, resolve_model
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, Effect, Layout, build_layout
 from ddc.gap.logs import Log, LogError, LogMapping, load_log, load_mapping, noise_std, save_csv, save_npz
 from ddc.gap.simulate import Plant, Windows
 
-__all__ = ["DiagnoseConfig", "Diagnosis", "diagnose", "resolve_model", "EFFECTS", "EFFECT_NAMES", "Effect", "Layout",
+__all__ = ["DiagnoseConfig", "Diagnosis", "diagnose", "redecide", "resolve_model", "EFFECTS", "EFFECT_NAMES", "Effect", "Layout",
            "build_layout", "Log", "LogError", "LogMapping", "load_log", "load_mapping", "noise_std", "save_csv",
            "save_npz", "Plant", "Windows"]

@@ -1093,14 +1093,16 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
                   config: P.PlantConfig = P.PlantConfig(), diagnose: Callable | None = None,
                   diagnose_options: Mapping | None = None, generate_only: bool = False,
                   chunk: int = 4, progress: bool = True, shard: tuple[int, int] | None = None,
-                  only: Sequence[str] | None = None, score_only: bool = False) -> dict:
+                  only: Sequence[str] | None = None, score_only: bool = False, redecide: bool = False) -> dict:
     """Plan, generate, diagnose (resumable) and score; returns the results dict.
 
     ``shard = (k, n)``: diagnose only the cases at plan positions ``k, k+n, ...`` (``0 <= k < n``),
     so that ``n`` independent processes can share one output folder (each case writes its own
     ``predictions/<id>.json``); ``only``: diagnose just these case ids; ``score_only``: diagnose
-    nothing (re-score what is there, e.g. while other processes still run). Scoring covers whatever
-    predictions exist at the end (the report states ``n`` per system).
+    nothing (re-score what is there, e.g. while other processes still run); ``redecide``: diagnose
+    nothing, but re-derive every existing prediction's decision from its written diagnosis
+    (``ddc.gap.redecide``: current decision rules, no refitting; wall times kept). Scoring covers
+    whatever predictions exist at the end (the report states ``n`` per system).
     """
     if shard is not None:
         k, n = (int(v) for v in shard)
@@ -1152,8 +1154,21 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
             raise ValueError(f"unknown case ids {unknown}; planned: {[s.case_id for s in specs][:5]}...")
         wanted = set(only)
         pending = [s for s in pending if s.case_id in wanted]
-    if score_only:
+    if score_only or redecide:
         pending = []
+    if redecide:
+        from ddc.gap.diagnose import redecide as _redecide
+
+        for s in specs:
+            pp, dd = pred_dir / f"{s.case_id}.json", out / "cases" / s.case_id / "diagnosis"
+            if not (pp.exists() and (dd / "heldout_errors.npz").exists()):
+                continue
+            old = json.loads(pp.read_text())
+            data = _redecide(dd)
+            (dd / "diagnosis.json").write_text(json.dumps(data, indent=1, default=str))
+            pred = to_prediction(data)
+            pred.wall_s = float(old["wall_s"]) if old.get("wall_s") is not None else float("nan")
+            pp.write_text(json.dumps(P._jsonable(pred.to_dict()), indent=1, default=str))
     if shard is not None:  # by position in the plan, so a shard's share never depends on timing
         mine = {s.case_id for s in specs[shard[0]::shard[1]]}
         pending = [s for s in pending if s.case_id in mine]
@@ -1194,6 +1209,9 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--only", default=None, metavar="ID,ID", help="diagnose only these case ids")
     ap.add_argument("--score-only", action="store_true", help="diagnose nothing; score the predictions there")
+    ap.add_argument("--redecide", action="store_true",
+                    help="diagnose nothing; re-derive each prediction's decision from its written diagnosis "
+                         "(current rules, no refitting), then score")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
@@ -1228,7 +1246,8 @@ def main(args=None) -> int:
                         config=cfg, generate_only=bool(getattr(args, "generate_only", False)),
                         progress=not getattr(args, "no_progress", False), shard=_parse_shard(getattr(args, "shard", None)),
                         only=[c for c in str(getattr(args, "only", "") or "").split(",") if c],
-                        score_only=bool(getattr(args, "score_only", False)))
+                        score_only=bool(getattr(args, "score_only", False)),
+                        redecide=bool(getattr(args, "redecide", False)))
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:

@@ -10,7 +10,8 @@ r"""``diagnose(model, logs, config) -> Diagnosis``: the sim-to-real gap pipeline
 5. fit every applicable effect on ≤ ``max_fit_windows`` train windows (``ddc.gap.fit``), and
    ``external_disturbance`` on the windows around its events (below);
 6. score on held-out windows; try pairs; fit the black box (``ddc.gap.blackbox``);
-7. decide and report (``ddc.gap.report``).
+7. decide (:func:`decide`, pure in the per-window held-out errors, so :func:`redecide` re-derives
+   it from a written diagnosis) and report (``ddc.gap.report``).
 
 Noise floor
 -----------
@@ -31,8 +32,10 @@ competes with the persistent effects on the same held-out windows.
 Decision rules (all documented in ``diagnosis.json["decision"]``)
 -----------------------------------------------------------------
 * A candidate is *significant* when its held-out improvement passes a one-sided sign-flip test
-  of the summed log window-error ratio, adjusted over the family (all fitted singles, pairs and
-  the black box) by the step-down max-T procedure (``ddc.gap.fit.maxt_pvalues``) at ``alpha``;
+  of the summed log window-error ratio, adjusted over the family of physical candidates (all
+  fitted singles and pairs) by the step-down max-T procedure (``ddc.gap.fit.maxt_pvalues``) at
+  ``alpha``; the black box is tested on its own (it answers whether the gap is explainable at all,
+  and its large per-window swings would otherwise dominate the family's null maximum);
   its shrink is at least ``min_shrink`` and its absolute gain ``gap_before − gap_after`` is at
   least ``min_gain_floor`` noise floors. ``external_disturbance`` is tested by its F-test (below),
   Bonferroni-corrected by the family size, and needs a shrink of ``disturbance_min_shrink`` (0.9):
@@ -542,60 +545,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                                                                    if k not in ("e_heldout", "err2")}}
     timing["blackbox_s"] = time.time() - t
 
-    # ---- significance: one family (singles, pairs, black box), step-down max-T over held-out windows
-    fam = [r for r in singles + pairs if r["effect"] != "external_disturbance"]
-    rows = [r["_e"] for r in fam] + ([e_bb] if bb else [])
-    if rows:
-        p_raw, p_adj = maxt_pvalues(e0, np.stack(rows), seed=cfg.seed)
-    else:
-        p_raw, p_adj = np.ones(0), np.ones(0)
-    for r, pr, pa in zip(fam, p_raw, p_adj):
-        r["p_value"], r["p_adjusted"] = float(pr), float(pa)
-    n_tests = max(1, len(rows) + (1 if "external_disturbance" in {r["effect"] for r in singles} else 0))
-    for r in singles:
-        if r["effect"] == "external_disturbance":
-            r["p_adjusted"] = float(min(1.0, r["p_value"] * n_tests))
-    n_pairs = max(1, len(pairs))
-
-    def significant(r):
-        # pulses are fitted on the windows they explain, so a push must explain its gap nearly whole
-        ms = cfg.disturbance_min_shrink if r.get("effect") == "external_disturbance" else cfg.min_shrink
-        return bool(r["p_adjusted"] < cfg.alpha and r["shrink"] >= ms and
-                    (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)
-
-    for r in singles:
-        r["significant"] = significant(r)
-    for r in pairs:
-        r["significant"] = bool(significant(r) and r["p_value_vs_best_member"] < cfg.alpha / n_pairs and
-                                r["shrink"] - r.pop("_better_shrink") >= cfg.min_pair_gain)
-    if bb:
-        bb["p_value"], bb["p_adjusted"] = float(p_raw[-1]), float(p_adj[-1])
-        bb["significant"] = significant(bb)
-
-    # ---- decision
-    cands = [r for r in singles + pairs if r["significant"]]
-    best = max(cands, key=lambda r: r["score"], default=None)
+    # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
+    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg)
+    best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
+                                                                       "n_pairs", "n_family"))
     bb_shrink = bb["shrink"] if bb else float("nan")
-    reason = ""
-    if best is None and not (bb and bb["significant"]):
-        if gap0 > cfg.unexplained_floor_ratio * floor:
-            best_effect = "unexplained"
-            reason = (f"no candidate reduces the held-out gap significantly, yet the gap ({gap0:.3g}) is "
-                      f"{gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
-        else:
-            best_effect = "none"
-            reason = (f"no candidate (nor the black box) reduces the held-out gap significantly; the gap "
-                      f"({gap0:.3g}) is {gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
-    elif bb and bb["significant"] and (best is None or best["shrink"] < cfg.unexplained_ratio * bb_shrink):
-        best_effect = "unexplained"
-        reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
-                  f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
-                  f"(< {cfg.unexplained_ratio:.0%} of the black box)")
-    else:
-        best_effect = best["effect"]
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
-                  f"{best['p_adjusted']:.2g}, "
-                  f"score {best['score']:.3f})")
     best_phys = max([r for r in singles + pairs], key=lambda r: r["score"], default=None)
     expl = max([0.0, bb_shrink if bb else 0.0] + ([best["shrink"]] if best else []))
     best_pair = max([p for p in pairs if p["significant"]], key=lambda r: r["score"], default=None)
@@ -628,7 +582,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests, "rules": {
                     "significant": f"one-sided sign-flip test of the summed log held-out window-error ratio, "
-                                   f"step-down max-T adjusted over {len(rows)} candidates (singles, pairs, black box) "
+                                   f"step-down max-T adjusted over the {n_fam} physical candidates (singles, pairs); "
+                                   f"the black box by its own sign-flip test; "
                                    f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni) "
                                    f"and shrink >= {cfg.disturbance_min_shrink}; "
                                    f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
@@ -687,6 +642,118 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     if out is not None:
         diag.write(out)
     return diag
+
+
+def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig) -> dict:
+    """Significance of every candidate and the verdict (rules in the module docstring).
+
+    Pure in its inputs: candidate entries (``effect, shrink, gap_before, gap_after, score`` and
+    ``"_e"``, the ``[n]`` held-out window errors; ``external_disturbance`` with its F-test
+    ``p_value``; pairs with ``p_value_vs_best_member`` and ``"_better_shrink"``), the black box
+    entry and its window errors ``e_bb``, the nominal window errors ``e0``, the noise floor and the
+    nominal gap. Sets ``p_value``, ``p_adjusted`` and ``significant`` on the entries and returns
+    ``{best_effect, reason, best, n_tests, n_pairs, n_family}``. :func:`redecide` feeds it from a
+    written diagnosis, so the decision can be re-derived (another ``alpha``, say) without refitting.
+    """
+    # physical candidates form one family (step-down max-T); the black box answers another question
+    # (is the gap explainable at all) and is tested on its own: its large per-window swings would
+    # otherwise dominate the family's null maximum (spot-0-019: ground friction improved all 16
+    # held-out windows, raw p = 2^-16, adjusted 0.023 with the black box in the family)
+    fam = [r for r in singles + pairs if r["effect"] != "external_disturbance"]
+    if fam:
+        p_raw, p_adj = maxt_pvalues(e0, np.stack([r["_e"] for r in fam]), seed=cfg.seed)
+    else:
+        p_raw, p_adj = np.ones(0), np.ones(0)
+    for r, pr, pa in zip(fam, p_raw, p_adj):
+        r["p_value"], r["p_adjusted"] = float(pr), float(pa)
+    n_tests = max(1, len(fam) + (1 if "external_disturbance" in {r["effect"] for r in singles} else 0))
+    for r in singles:
+        if r["effect"] == "external_disturbance":
+            r["p_adjusted"] = float(min(1.0, r["p_value"] * n_tests))
+    n_pairs = max(1, len(pairs))
+
+    def significant(r):
+        # pulses are fitted on the windows they explain, so a push must explain its gap nearly whole
+        ms = cfg.disturbance_min_shrink if r.get("effect") == "external_disturbance" else cfg.min_shrink
+        return bool(r["p_adjusted"] < cfg.alpha and r["shrink"] >= ms and
+                    (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)
+
+    for r in singles:
+        r["significant"] = significant(r)
+    for r in pairs:
+        r["significant"] = bool(significant(r) and r["p_value_vs_best_member"] < cfg.alpha / n_pairs and
+                                r["shrink"] - r["_better_shrink"] >= cfg.min_pair_gain)
+    if bb:
+        pb = signflip_pvalue(e0, e_bb, seed=cfg.seed)
+        bb["p_value"], bb["p_adjusted"] = pb, pb
+        bb["significant"] = significant(bb)
+
+    cands = [r for r in singles + pairs if r["significant"]]
+    best = max(cands, key=lambda r: r["score"], default=None)
+    bb_shrink = bb["shrink"] if bb else float("nan")
+    if best is None and not (bb and bb["significant"]):
+        if gap0 > cfg.unexplained_floor_ratio * floor:
+            best_effect = "unexplained"
+            reason = (f"no candidate reduces the held-out gap significantly, yet the gap ({gap0:.3g}) is "
+                      f"{gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
+        else:
+            best_effect = "none"
+            reason = (f"no candidate (nor the black box) reduces the held-out gap significantly; the gap "
+                      f"({gap0:.3g}) is {gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
+    elif bb and bb["significant"] and (best is None or best["shrink"] < cfg.unexplained_ratio * bb_shrink):
+        best_effect = "unexplained"
+        reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
+                  f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
+                  f"(< {cfg.unexplained_ratio:.0%} of the black box)")
+    else:
+        best_effect = best["effect"]
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
+                  f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
+    return {"best_effect": best_effect, "reason": reason, "best": best, "n_tests": n_tests, "n_pairs": n_pairs,
+            "n_family": len(fam)}
+
+
+def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dict:
+    """Re-derive the decision of a written diagnosis (``diagnosis.json`` + ``heldout_errors.npz``
+    in ``diag_dir``) under ``config`` / ``overrides`` (decision fields only: ``alpha``,
+    ``min_shrink``, ...; fits are not redone). Returns the updated ``diagnosis.json`` data: the
+    candidates' p-values and significance, ``best_effect``, ``verdict``, the decision's reason and
+    the ranking order; ``how_far`` keeps the written numbers."""
+    import dataclasses
+    import json
+
+    d = Path(diag_dir)
+    data = json.loads((d / "diagnosis.json").read_text())
+    z = np.load(d / "heldout_errors.npz")
+    base = dict(data.get("config") or {})
+    base["effects"] = tuple(base.get("effects") or EFFECT_NAMES)
+    known = {f.name for f in dataclasses.fields(DiagnoseConfig)}
+    cfg = config or DiagnoseConfig(**{k: v for k, v in base.items() if k in known})
+    if overrides:
+        cfg = dataclasses.replace(cfg, **overrides)
+    fitted = [r for r in data["ranking"] if r.get("status") == "fitted"]
+    by = {r["effect"]: r for r in fitted}
+    for r in fitted:
+        r["_e"] = np.asarray(z[f"e_after:{r['effect']}"], float)
+    singles = [r for r in fitted if "+" not in r["effect"]]
+    pairs = [r for r in fitted if "+" in r["effect"]]
+    for r in pairs:
+        r["_better_shrink"] = max(by[m]["shrink"] for m in r["effects"])
+    bb = data.get("blackbox")
+    e_bb = np.asarray(z["e_after:blackbox"], float) if (bb and "e_after:blackbox" in z.files) else None
+    hf = data["how_far"]
+    dec = decide(singles, pairs, bb if e_bb is not None else None, np.asarray(z["e_before"], float), e_bb,
+                 hf["noise_floor"], hf["gap_before"], cfg)
+    for r in fitted:
+        r.pop("_e", None)
+        r.pop("_better_shrink", None)
+    fitted.sort(key=lambda r: (not r["significant"], -r["score"]))
+    data["ranking"] = fitted + [r for r in data["ranking"] if r.get("status") != "fitted"]
+    data["best_effect"] = dec["best_effect"]
+    data["verdict"] = dec["best_effect"] if dec["best_effect"] in ("none", "unexplained") else "explained"
+    data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
+                            alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True)
+    return _clean(data)
 
 
 def _signature(m, ds, onestep_nom, onestep_eff):

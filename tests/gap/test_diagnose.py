@@ -116,13 +116,27 @@ def test_stribeck_bursts_are_not_named_a_push(tmp_path):
     from ddc.gap import benchmark as B
 
     spec = [s for s in B.plan(["pendulum"], 20, 0) if s.case_id == "pendulum-0-003"][0]
-    B.generate_case(spec, tmp_path)
+    g = B.generate_case(spec, tmp_path)
+    (tmp_path / "labels.json").write_text(json.dumps({spec.case_id: g.labels}))
     case = json.loads((tmp_path / "cases" / spec.case_id / "case.json").read_text())
     assert spec.kind == "not_in_library"
-    data = B.default_diagnose(case, tmp_path / "diag", {})
+    ddir = tmp_path / "cases" / spec.case_id / "diagnosis"
+    data = B.default_diagnose(case, ddir, {})
     dist = [r for r in data["ranking"] if r["effect"] == "external_disturbance"][0]
     assert dist.get("status") == "fitted" and 0.3 < dist["shrink"] < 0.9  # the situation the rule is for
     assert not dist["significant"] and data["best_effect"] != "external_disturbance"
+    # the benchmark re-derives decisions from the written diagnoses: with the shrink rule off, the
+    # bursts are named a push (as before the rule), and the re-scored prediction says so
+    from ddc.gap import redecide
+
+    assert redecide(ddir, disturbance_min_shrink=0.1)["best_effect"] == "external_disturbance"
+    (tmp_path / "predictions").mkdir()
+    (tmp_path / "predictions" / f"{spec.case_id}.json").write_text(json.dumps(B.to_prediction(data).to_dict()))
+    r = B.run_benchmark(["pendulum"], 20, 0, tmp_path, duration=2.0, progress=False, redecide=True)
+    assert r["n_predicted"] == 1
+    pred = json.loads((tmp_path / "predictions" / f"{spec.case_id}.json").read_text())
+    assert pred["raw_summary"]["best_effect"] == data["best_effect"] != "external_disturbance"
+    assert r["false_attribution"]["not_in_library"] == {"n": 1, "rate": 0.0}
 
 
 def test_cli_writes_json_and_html(tmp_path):
@@ -160,6 +174,15 @@ def test_cli_writes_json_and_html(tmp_path):
                                 seed=data["config"]["seed"])
     np.testing.assert_allclose(p_adj, [r["p_adjusted"] for r in fam], rtol=1e-12)
     np.testing.assert_allclose(p_raw, [r["p_value"] for r in fam], rtol=1e-12)
+    # and the decision itself is re-derived from those files without refitting
+    from ddc.gap import redecide
+
+    again = redecide(out)
+    assert again["best_effect"] == data["best_effect"]
+    assert [r["effect"] for r in again["ranking"]] == [r["effect"] for r in data["ranking"]]
+    assert [r.get("p_adjusted") for r in again["ranking"]] == [r.get("p_adjusted") for r in data["ranking"]]
+    strict = redecide(out, alpha=1e-9)  # below 2^-n for any held-out count here: nothing can pass
+    assert strict["best_effect"] in ("none", "unexplained") and not any(r.get("significant") for r in strict["ranking"])
 
 
 def test_cli_reports_bad_log(tmp_path, capsys):
