@@ -1157,6 +1157,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     if score_only or redecide:
         pending = []
     if redecide:
+        from ddc.gap.diagnose import Diagnosis
         from ddc.gap.diagnose import redecide as _redecide
 
         for s in specs:
@@ -1165,7 +1166,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
                 continue
             old = json.loads(pp.read_text())
             data = _redecide(dd)
-            (dd / "diagnosis.json").write_text(json.dumps(data, indent=1, default=str))
+            Diagnosis(data=data).write(dd, html=False)  # the diagnosis' own writer (no arrays: npz kept)
             pred = to_prediction(data)
             pred.wall_s = float(old["wall_s"]) if old.get("wall_s") is not None else float("nan")
             pp.write_text(json.dumps(P._jsonable(pred.to_dict()), indent=1, default=str))

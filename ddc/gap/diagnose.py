@@ -41,9 +41,10 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   Bonferroni-corrected by the family size, and needs a shrink of ``disturbance_min_shrink`` (0.9):
   its pulses are fitted on the very windows they explain, so a push must explain its gap nearly
   whole. A persistent effect that only crosses the event threshold at a few moments (Stribeck
-  friction at some reversals) gave pulses 57–63 % shrink; the benchmark's pushes gave ≥ 98 %. Max-T replaced Bonferroni over the family: effects that
-  act in a few windows (saturation, pushes) had exact p ≈ 3e-3, which can never pass 0.01/12,
-  although their fits removed 95–99.7 % of the held-out gap.
+  friction at some reversals) gave pulses 57–63 % shrink; the benchmark's pushes gave ≥ 98 %.
+  Max-T replaced Bonferroni over the family: effects that act in a few windows (saturation,
+  pushes) had exact p ≈ 3e-3, which can never pass 0.01/12, although their fits removed
+  95–99.7 % of the held-out gap.
 * Candidates are ranked by ``shrink − complexity_penalty × n_params`` (an effect must buy
   ``complexity_penalty`` of held-out shrink per free parameter).
 * Pairs: when the best single shrink is below ``pair_threshold`` and the gap is above
@@ -554,10 +555,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     expl = max([0.0, bb_shrink if bb else 0.0] + ([best["shrink"]] if best else []))
     best_pair = max([p for p in pairs if p["significant"]], key=lambda r: r["score"], default=None)
 
-    # ---- ranking: significant candidates by score, then the others by score, then not applicable
-    # (so ranking[0] is best_effect whenever an effect is named)
-    fitted = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
-    ranking = [{k: v for k, v in r.items() if not k.startswith("_")} for r in fitted]
+    # ---- ranking: decide()'s order, then the not applicable
+    ranking = [{k: v for k, v in r.items() if not k.startswith("_")} for r in dec["ranked"]]
     ranking += [r for r in results.values() if r.get("status") == "not_applicable"]
 
     # ---- how far
@@ -603,7 +602,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
               "train_windows": int(len(tr)), "fit_windows": int(len(tr_fit)), "heldout_windows": int(len(ho))}
     all_notes = [n for lg in L for n in (f"log {lg.name!r}: {x}" for x in lg.notes)] + notes
     timing["total_s"] = time.time() - t_start
-    verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
+    verdict = dec["verdict"]
     data = {
         "best_effect": best_effect,
         "verdict": verdict,
@@ -652,8 +651,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     ``p_value``; pairs with ``p_value_vs_best_member`` and ``"_better_shrink"``), the black box
     entry and its window errors ``e_bb``, the nominal window errors ``e0``, the noise floor and the
     nominal gap. Sets ``p_value``, ``p_adjusted`` and ``significant`` on the entries and returns
-    ``{best_effect, reason, best, n_tests, n_pairs, n_family}``. :func:`redecide` feeds it from a
-    written diagnosis, so the decision can be re-derived (another ``alpha``, say) without refitting.
+    ``{best_effect, verdict, reason, best, ranked, n_tests, n_pairs, n_family}`` (``ranked``: the
+    fitted entries in ranking order). :func:`redecide` feeds it from a written diagnosis, so the
+    decision can be re-derived (another ``alpha``, say) without refitting.
     """
     # physical candidates form one family (step-down max-T); the black box answers another question
     # (is the gap explainable at all) and is tested on its own: its large per-window swings would
@@ -709,8 +709,12 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         best_effect = best["effect"]
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
                   f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
-    return {"best_effect": best_effect, "reason": reason, "best": best, "n_tests": n_tests, "n_pairs": n_pairs,
-            "n_family": len(fam)}
+    # ranking: significant candidates by score, then the others by score (so ranking[0] is
+    # best_effect whenever an effect is named)
+    ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
+    verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
+    return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
+            "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam)}
 
 
 def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dict:
@@ -747,10 +751,9 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     for r in fitted:
         r.pop("_e", None)
         r.pop("_better_shrink", None)
-    fitted.sort(key=lambda r: (not r["significant"], -r["score"]))
-    data["ranking"] = fitted + [r for r in data["ranking"] if r.get("status") != "fitted"]
+    data["ranking"] = dec["ranked"] + [r for r in data["ranking"] if r.get("status") != "fitted"]
     data["best_effect"] = dec["best_effect"]
-    data["verdict"] = dec["best_effect"] if dec["best_effect"] in ("none", "unexplained") else "explained"
+    data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True)
     return _clean(data)

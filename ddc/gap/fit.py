@@ -42,9 +42,10 @@ prior box, or when a parameter has no effect on the prediction.
 Score
 -----
 Per held-out window, the mean normalized squared error :math:`e_w`; the gap is
-:math:`\bar e = \mathrm{mean}_w e_w`; ``shrink = 1 − ē_after / ē_before``. A paired one-sided
-test on :math:`d_w = e_w^{before} - e_w^{after}` gives the p-value of "this effect reduces the
-held-out gap" (:func:`paired_pvalue`, Wilcoxon signed-rank).
+:math:`\bar e = \mathrm{mean}_w e_w`; ``shrink = 1 − ē_after / ē_before``. A one-sided
+sign-flip test on the window log ratios :math:`\log(e_w^{before} / e_w^{after})` gives the
+p-value of "this effect reduces the held-out gap" (:func:`signflip_pvalue`).
+(:func:`paired_pvalue`, the Wilcoxon signed-rank test the decision used before, stays available.)
 
 Several candidates are scored on the same held-out windows, so the decision uses
 :func:`maxt_pvalues`: the Westfall–Young max-T adjustment of the summed log error ratio under
