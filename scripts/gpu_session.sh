@@ -31,17 +31,18 @@ for j in $jobs; do
     quad)       timeout ${RDDP_TIMEOUT:-330} python3 -m experiments.rddp_quadrotor --platform cuda --no-docs --out "$R/rddp_quadrotor" 2>&1 | tee "$R/rddp_quadrotor.log" | grep -v "^\s*$" | tail -n 8 ;;
     msweep)     timeout ${RDDP_TIMEOUT:-330} python3 -m experiments.rddp_samples --platform cuda --batched --no-docs --out "$R/rddp_samples" 2>&1 | tee "$R/rddp_samples.log" | grep -v "^\s*$" | tail -n 12 ;;
     gapstart)   # withheld-effect benchmark cases on the host CPUs, CPU-only JAX; setsid so they outlive this command.
-                # GAP_IDS (priority order) set: GAP_PROCS one-core processes, process k takes ids k, k+n, ... in
-                # that order, one benchmark call per id; otherwise GAP_SHARDS two-core --shard processes (cores 2..)
+                # GAP_IDS (priority order) set: GAP_PROCS processes of GAP_CPP cores each (default 1), process k
+                # takes ids k, k+n, ... in that order, one benchmark call per id; otherwise GAP_SHARDS two-core --shard processes (cores 2..)
                 G=${GAP_OUT:-/tmp/gapbench}; mkdir -p "$G"
                 python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --generate-only --out "$G" --no-progress > "$R/gapgen.log" 2>&1
                 tail -n 2 "$R/gapgen.log"
                 if [ -n "${GAP_IDS:-}" ]; then
-                  read -r -a ids <<< "$GAP_IDS"; n=${GAP_PROCS:-15}
+                  read -r -a ids <<< "$GAP_IDS"; n=${GAP_PROCS:-15}; cpp=${GAP_CPP:-1}
+                  cores() { local a=$(( (cpp == 1 ? 1 + $1 % 15 : $1 * cpp) % 16 )); echo "$a-$(( a + cpp - 1 ))"; }
                   for k in $(seq 0 $((n - 1))); do
                     mine=""; for ((i = k; i < ${#ids[@]}; i += n)); do mine="$mine ${ids[$i]}"; done
                     [ -z "$mine" ] && continue
-                    JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $((1 + k % 15)) bash -c \
+                    JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache_cpu setsid taskset -c $(cores $k) bash -c \
                       "for id in $mine; do python3 -m benchmarks.gap_benchmark --systems ${GAP_SYSTEMS:-spot} --out $G --only \$id --no-progress; done" \
                       > "$G/shard$k.log" 2>&1 < /dev/null &
                   done
