@@ -124,7 +124,7 @@ def fit_blackbox(ds, plant, onestep, train_idx, heldout_idx, theta0, cfg: BlackB
 
     # open-loop evaluation on held-out windows
     step_fn = jax.jit(jax.vmap(lambda h, x: gru.apply(params, h, x)))
-    w = ds.windows(heldout_idx, plant.Ph)
+    w = ds.windows(heldout_idx, plant.Ph, Hb=plant.Hb)
     N = w.n
     h = jnp.zeros((N, cfg.hidden))
     for b in range(B, 0, -1):  # burn-in on logged history

@@ -57,15 +57,15 @@ class Dataset:
     def n_windows(self) -> int:
         return len(self.win_log)
 
-    def windows(self, idx, Ph: int, W: int | None = None) -> Windows:
-        """Windows of global indices ``idx`` (``W`` defaults to the dataset's)."""
+    def windows(self, idx, Ph: int, W: int | None = None, Hb: int = 0) -> Windows:
+        """Windows of global indices ``idx`` (``W`` defaults to the dataset's; ``Hb``: play history)."""
         W = self.W if W is None else W
         idx = np.asarray(idx, int)
         parts = []
         for li in np.unique(self.win_log[idx]):
             sel = idx[self.win_log[idx] == li]
             parts.append((sel, make_windows(self.qpos[li], self.qvel[li], self.ctrl[li], self.tglob[li], self.y[li],
-                                            self.mask[li], self.win_start[sel], W, Ph)))
+                                            self.mask[li], self.win_start[sel], W, Ph, Hb)))
         if not parts:
             raise ValueError("no windows selected")
         order = np.concatenate([p[0] for p in parts])
@@ -73,11 +73,11 @@ class Dataset:
         pos = {int(g): i for i, g in enumerate(order)}
         return w.take(np.array([pos[int(g)] for g in idx]))
 
-    def steps(self, li: int, Ph: int) -> Windows:
+    def steps(self, li: int, Ph: int, Hb: int = 0) -> Windows:
         """One-step windows at every step ``0..T-2`` of log ``li``."""
         T = self.qpos[li].shape[0]
         return make_windows(self.qpos[li], self.qvel[li], self.ctrl[li], self.tglob[li], self.y[li], self.mask[li],
-                            np.arange(T - 1), 1, Ph)
+                            np.arange(T - 1), 1, Ph, Hb)
 
 
 def build_dataset(m: mujoco.MjModel, logs: list, *, window_s: float = 0.3, min_W: int = 4, max_W: int = 64,

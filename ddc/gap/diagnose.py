@@ -56,6 +56,13 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   box is significant and the best physical shrink is below ``unexplained_ratio`` × the black box
   shrink (or nothing physical is significant), or when nothing is significant although the gap is
   above ``unexplained_floor_ratio`` noise floors.
+* Regime stability: the named single effect is refitted on the slower and the faster half of the
+  training windows (their RMS normalized measured velocity). A constant of physics fits the same
+  on both halves; a look-alike of an out-of-library law does not (quadratic drag fitted as viscous
+  damping needs a larger coefficient at speed). If some parameter's deviation from neutral differs
+  between the halves by more than ``stability_rel`` of its mean size *and* by more than
+  ``stability_z`` combined Gauss–Newton standard deviations, the answer is ``"unexplained"``
+  (``stability_z = 0`` turns the check off). Not applied to ``external_disturbance`` or pairs.
 """
 from __future__ import annotations
 
@@ -100,6 +107,8 @@ class DiagnoseConfig:
       (its pulses are fitted on the windows they explain; see the module docstring).
     scale_noise_ratio: each dimension's scale is at least this many times its noise level
       (measurement + propagated over a window by the nominal model); 0 turns the floor off.
+    stability_z, stability_rel: the regime-stability rule (module docstring); ``stability_z = 0``
+      turns it off.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -122,6 +131,8 @@ class DiagnoseConfig:
     unexplained_floor_ratio: float = 20.0
     scale_noise_ratio: float = 30.0
     disturbance_min_shrink: float = 0.9
+    stability_z: float = 2.0
+    stability_rel: float = 0.3
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -249,7 +260,7 @@ def _estimate_unmeasured(ds: Dataset, plant: Plant, theta, iters: int = 5) -> li
         if not len(uq) and not len(uv):
             continue
         g = np.flatnonzero(ds.win_log == li)
-        w = ds.windows(g, plant.Ph)
+        w = ds.windows(g, plant.Ph, Hb=plant.Hb)
         z = np.concatenate([w.qpos0[:, uq], w.qvel0[:, uv]], 1)
         nz = z.shape[1]
 
@@ -422,7 +433,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     t = time.time()
     notes += _estimate_unmeasured(ds, plant, theta0)
     all_w = np.arange(ds.n_windows)
-    w_all = ds.windows(all_w, plant.Ph)
+    w_all = ds.windows(all_w, plant.Ph, Hb=plant.Hb)
     notes += _raise_noise_dominated_scales(ds, plant, theta0, w_all, cfg.scale_noise_ratio, cfg.seed)
     e0_all, err2_all = window_errors(plant, theta0, w_all, ds.sig)
     onestep = one_step(plant, ds, theta0)
@@ -457,8 +468,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     if n_fit > plant.chunk:
         n_fit = (n_fit // plant.chunk) * plant.chunk
     tr_fit = tr[np.unique(np.linspace(0, len(tr) - 1, n_fit).round().astype(int))] if n_fit < len(tr) else tr
-    w_tr = ds.windows(tr_fit, plant.Ph)
-    w_ho = ds.windows(ho, plant.Ph)
+    w_tr = ds.windows(tr_fit, plant.Ph, Hb=plant.Hb)
+    w_ho = ds.windows(ho, plant.Ph, Hb=plant.Hb)
     e0 = e0_all[ho]
     err2_0 = err2_all[ho]
     gap0 = float(e0.mean())
@@ -548,6 +559,13 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg)
+    t = time.time()
+    b0 = dec["best"]
+    if (cfg.stability_z > 0 and b0 is not None and "+" not in b0["effect"]
+            and b0["effect"] != "external_disturbance"):
+        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed)
+        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg)
+    timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
                                                                        "n_pairs", "n_family"))
     bb_shrink = bb["shrink"] if bb else float("nan")
@@ -593,7 +611,10 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                     "unexplained": f"black box significant and best physical shrink < {cfg.unexplained_ratio} x "
                                    f"black-box shrink; or nothing significant with gap > "
                                    f"{cfg.unexplained_floor_ratio} x noise floor",
-                    "none": "nothing significant and gap below that"}}
+                    "none": "nothing significant and gap below that",
+                    "stability": (f"the named single effect refitted on the slow and the fast half of the training "
+                                  f"windows: unexplained if a parameter differs by > {cfg.stability_rel} of its size "
+                                  f"and > {cfg.stability_z} sd" if cfg.stability_z > 0 else "off")}}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -705,6 +726,14 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
                   f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
                   f"(< {cfg.unexplained_ratio:.0%} of the black box)")
+    elif best.get("stability") and drifts(best["stability"], cfg):
+        st = best["stability"]
+        j = int(np.argmax(np.asarray(st["z"]) * (np.asarray(st["rel"]) > cfg.stability_rel)))
+        best_effect = "unexplained"
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its fitted "
+                  f"{st['names'][j]} differs between the slow and the fast half of the data "
+                  f"({st['slow'][j]:.4g} vs {st['fast'][j]:.4g}, {st['z'][j]:.1f} sd): the gap follows a law "
+                  f"the library lacks")
     else:
         best_effect = best["effect"]
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
@@ -715,6 +744,43 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam)}
+
+
+def drifts(st: dict, cfg: DiagnoseConfig) -> bool:
+    """The regime-stability rule on a :func:`_regime_stability` record."""
+    z, rel = np.asarray(st["z"], float), np.asarray(st["rel"], float)
+    return bool(cfg.stability_z > 0 and np.any((z > cfg.stability_z) & (rel > cfg.stability_rel)))
+
+
+def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict:
+    """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w``.
+
+    Speed of a window: RMS over its steps of the measured velocities normalized by their scales.
+    Both refits start at the full fit. Per parameter ``j`` (deviation from neutral ``Δ``):
+    ``z_j = |Δ_slow − Δ_fast| / sqrt(sd_slow² + sd_fast²)`` (Gauss–Newton sds) and
+    ``rel_j = |Δ_slow − Δ_fast| / ((|Δ_slow| + |Δ_fast|) / 2)``.
+    """
+    nq = len(ds.out_qpos)
+    v = np.asarray(w.y)[:, :, nq:] / ds.sig[nq:]
+    mk = np.asarray(w.mask)[:, :, nq:]
+    speed = np.sqrt(np.sum(v * v * mk, axis=(1, 2)) / np.maximum(mk.sum(axis=(1, 2)), 1))
+    order = np.argsort(speed, kind="stable")
+    half = w.n // 2
+    idx = fr.idx
+    out = {"split": "speed", "names": [lay.names[i] for i in idx], "n_windows": [int(half), int(w.n - half)],
+           "speed_median": float(np.median(speed))}
+    th, sd = [], []
+    for sub in (order[:half], order[half:]):
+        f = fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(sub)), ds.sig, fcfg,
+                          starts=[fr.s], x0_noise=x0n, seed=seed)
+        th.append(f.theta[idx] - lay.neutral[idx])
+        sd.append(np.nan_to_num(np.asarray(f.sd, float), nan=np.inf))
+    diff = np.abs(th[0] - th[1])
+    out["slow"] = (th[0] + lay.neutral[idx]).tolist()
+    out["fast"] = (th[1] + lay.neutral[idx]).tolist()
+    out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
+    out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
+    return out
 
 
 def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dict:
@@ -807,7 +873,7 @@ def _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg):
                 near.append(g)
                 break
     near = np.asarray(sorted(set(near)), int)
-    w_ev = ds.windows(near, plant.Ph)
+    w_ev = ds.windows(near, plant.Ph, Hb=plant.Hb)
     idx = _free_idx(lay, "external_disturbance")
     base = lay.neutral.copy()
     for k, e in enumerate(events[:lay.sizes["n_events"]]):

@@ -37,14 +37,21 @@ external_disturbance       event×dof   N·m | N, s   ``qfrc_applied += A exp(-(
 =========================  ==========  ===========  =====================================================
 
 Backlash model. For an actuator on a hinge/slide joint (joint transmission, gear ``g``) the motor
-force ``τ = g f`` acts on a rotor whose position relative to the joint is the play
-:math:`p \in [-\delta, \delta]` with relative velocity :math:`w`. Engaged (:math:`|p| = \delta`
-and ``τ`` pushing outwards) the joint receives ``τ``; inside the gap it receives nothing while
-:math:`\dot w = τ/J`, :math:`\dot p = w`; on reaching the other end the rotor's momentum
-:math:`J w` is delivered as an impulse. The play starts centred (``p = 0``) in each window. For a
-position/velocity servo the force is evaluated at the rotor (``q + p``, ``q̇ + w``). ``δ = 0`` is
+force ``τ = g f`` acts on a rotor of inertia :math:`J_r = J + a_0` (``a_0``: the dof's nominal
+armature, which is reflected rotor inertia and so moves onto the rotor) with absolute velocity
+:math:`w` and play :math:`p = q_m - q \in [-\delta, \delta]`. Each physics step of length ``h``
+predicts the free play :math:`\hat p = p + h(w - \dot q) + h^2(τ/J_r - \ddot q_{prev})`, with the
+load's acceleration of the previous step. If :math:`|\hat p| \ge \delta` the rotor is *coupled*:
+the joint gets ``τ`` plus the plastic impact :math:`J_r (w - \dot q)/h` (zero once engaged) and
+:math:`J_r` as extra armature for that step (so MJX solves the coupled inertia implicitly); after
+the step :math:`w = \dot q`, :math:`p = \pm\delta`. This is exactly the contact-force sign rule
+:math:`τ - J_r \ddot q \gtrless 0` of a rigid stop. Otherwise the joint gets nothing from the
+actuator, :math:`w \mathrel{+}= hτ/J_r` and :math:`p \mathrel{+}= h(w - \dot q)`. The play at a
+window start is not logged: it is replayed at the log rate over the ``Hb`` logged steps before the
+start (``Plant.backlash_history_s``, 1 s), from engaged on the side the motor pushed. For a
+position/velocity servo the force is evaluated at the rotor (``q + p``, ``w``). ``δ = 0`` is
 exactly the nominal path. Signature: torque drop-outs and impacts at every reversal of the
-actuator force, growing with ``δ J``.
+actuator force, growing with ``δ J``, and ``J`` as armature while engaged.
 
 Priors (:func:`build_layout`) are set from the model and the logs' scales: ``τ_d`` = RMS of the
 nominal actuator+bias generalized force on dof ``d``, ``v_d`` = RMS velocity, ``M_dd`` = mean

@@ -222,11 +222,16 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
     elif effect == "actuator_saturation":
         pts += [np.full(len(idx), f) for f in (0.85, 0.6, 0.35, 0.1)]
     elif effect == "backlash":
+        # the cost is multimodal in the gap (an impact a step early or late): a grid over the gap,
+        # at a light and a heavy rotor (0.02 and 0.1 of the dof's inertia; the prior is [0.001, 0.2])
         n = len(idx) // 2
-        for f in (0.05, 0.2, 0.5):
-            s = neu.copy()
-            s[:n] = f
-            pts.append(s)
+        for fj in (None, 0.5):
+            for f in (0.05, 0.15, 0.3, 0.5):
+                s = neu.copy()
+                s[:n] = f
+                if fj is not None:
+                    s[n:] = fj
+                pts.append(s)
     elif effect == "ground_friction":
         pts += [at(np.array([0.5])), at(np.array([2.0]))]
     return pts

@@ -57,7 +57,7 @@ def one_step(plant, ds, theta) -> list:
     """Per log: ``{"yhat": [T-1, ny], "qvel": [T-1, nv], "qpos": [T-1, nq], "ncon": [T-1], "afrc": [T-1, nu]}``."""
     out = []
     for li in range(len(ds.logs)):
-        w = ds.steps(li, plant.Ph)
+        w = ds.steps(li, plant.Ph, Hb=plant.Hb)
         ys, aux = plant.predict(theta, w, one_step=True)
         out.append({"yhat": ys[:, 0], "qvel": aux["qvel"][:, 0], "qpos": aux["qpos"][:, 0],
                     "ncon": aux["ncon"][:, 0], "afrc": aux["afrc"][:, 0] if plant.nu else np.zeros((ys.shape[0], 0))})

@@ -58,6 +58,9 @@ class Windows(NamedTuple):
     t0 ``[N]``: global time of the window start [s].
     y ``[N, W, ny]``: logged outputs at steps 1..W; mask ``[N, W, ny]``: 1 where valid.
     weight ``[N]``: 1 for real windows, 0 for padding.
+    qhist ``[N, Hb, nq]``, vhist ``[N, Hb, nv]``, chist ``[N, Hb, nu]``: logged states and ctrl at the
+    ``Hb`` steps before the start (the first sample repeated before the log begins); they only replay
+    the gear play up to the start (:attr:`Plant.Hb`, 0 for a model without backlash candidates).
     """
 
     qpos0: np.ndarray
@@ -67,6 +70,9 @@ class Windows(NamedTuple):
     y: np.ndarray
     mask: np.ndarray
     weight: np.ndarray
+    qhist: np.ndarray
+    vhist: np.ndarray
+    chist: np.ndarray
 
     @property
     def n(self) -> int:
@@ -91,7 +97,7 @@ def substeps_for(dt_log: float, timestep: float) -> tuple[int, float, str]:
     return n, h, note
 
 
-def make_windows(qpos, qvel, ctrl, tglob, y, mask, starts, W: int, Ph: int) -> Windows:
+def make_windows(qpos, qvel, ctrl, tglob, y, mask, starts, W: int, Ph: int, Hb: int = 0) -> Windows:
     """Windows starting at log indices ``starts`` of one log (host arrays, see :class:`Windows`).
 
     ``qpos [T, nq]``, ``qvel [T, nv]`` are full model states (measured or estimated), ``ctrl
@@ -103,9 +109,10 @@ def make_windows(qpos, qvel, ctrl, tglob, y, mask, starts, W: int, Ph: int) -> W
         raise ValueError(f"window starts must satisfy 0 <= k and k + W <= T - 1 (W={W}, T={T})")
     hist_idx = starts[:, None] + np.arange(-Ph, W)[None, :]
     uh = ctrl[np.clip(hist_idx, 0, T - 1)]
+    pre = np.clip(starts[:, None] + np.arange(-Hb, 0)[None, :], 0, T - 1)
     yi = starts[:, None] + np.arange(1, W + 1)[None, :]
     return Windows(qpos0=qpos[starts], qvel0=qvel[starts], uhist=uh, t0=tglob[starts], y=y[yi], mask=mask[yi],
-                   weight=np.ones(len(starts)))
+                   weight=np.ones(len(starts)), qhist=qpos[pre], vhist=qvel[pre], chist=ctrl[pre])
 
 
 def _pad(w: Windows, n: int) -> Windows:
@@ -130,10 +137,13 @@ class Plant:
       out_qpos: model qpos addresses of the measured position columns ``[nyq]``.
       out_qvel: model dof addresses of the velocity columns ``[nyv]``.
       chunk: windows per compiled call; chunk1: windows per one-step call.
+      backlash_history_s: logged history [s] replayed before each window to set its gear-play state
+        (``Hb = ceil(backlash_history_s / dt_log)`` steps; pass ``Hb`` to ``make_windows``).
     """
 
     def __init__(self, model: mujoco.MjModel, layout: Layout, dt_log: float, W: int, out_qpos, out_qvel,
-                 *, chunk: int = 32, chunk1: int = 512, jac_cols: int = 2, jac_mode: str = "accurate"):
+                 *, chunk: int = 32, chunk1: int = 512, jac_cols: int = 2, jac_mode: str = "accurate",
+                 backlash_history_s: float = 1.0):
         self.layout = layout
         self.notes: list[str] = []
         m = copy.deepcopy(model)
@@ -175,6 +185,8 @@ class Plant:
         self.ny = len(self.out_qpos) + len(self.out_qvel)
         tau_max = float(layout.hi[layout.slices["actuator_delay"]][0]) if self.nu else 0.0
         self.Ph = int(math.ceil(tau_max / self.dt)) + 2
+        # logged history that replays the gear play before each window (see _sim), 1 s
+        self.Hb = int(math.ceil(backlash_history_s / self.dt)) if any(layout.sizes["bl_ok"]) else 0
         self.chunk, self.chunk1, self.k = int(chunk), int(chunk1), int(jac_cols)
         # static effect data
         self.gain0 = np.asarray(m.actuator_gainprm[:, 0], float)
@@ -185,6 +197,8 @@ class Plant:
         self.bl_act = np.array([a for a in range(self.nu) if sz["bl_ok"][a]], int)
         self.bl_dof = np.array([sz["bl_dof"][a] for a in self.bl_act], int)
         self.bl_gear = np.array([float(m.actuator_gear[a, 0]) for a in self.bl_act], float)
+        # the nominal armature of a dof with play is reflected rotor inertia: it moves onto the rotor
+        self.bl_arm0 = np.array([float(m.dof_armature[d]) for d in self.bl_dof], float)
         self.bodies = np.asarray(sz["bodies"], int)
         self.sb_qpos = np.array([int(m.jnt_qposadr[j]) for j in sz["sb_joints"]], int)
         self._jit()
@@ -216,7 +230,7 @@ class Plant:
         return f
 
     # ------------------------------------------------------------------ one window
-    def _sim(self, theta, qpos0, qvel0, uhist, t0, W: int, mx=None):
+    def _sim(self, theta, qpos0, qvel0, uhist, t0, qhist, vhist, chist, W: int, mx=None):
         L = self.layout.slices
         th = lambda e: theta[L[e]]
         mx = self.mx if mx is None else mx
@@ -236,7 +250,9 @@ class Plant:
             nk = Cint.shape[0]
             cr_lo, cr_hi = jnp.asarray(self.cr_lo), jnp.asarray(self.cr_hi)
             gap = th("backlash")[:nu][self.bl_act] if len(self.bl_act) else None
-            Jr = th("backlash")[nu:][self.bl_act] if len(self.bl_act) else None
+            # rotor inertia (> 0 inside the prior; floored so a hand-set 0 cannot divide by zero)
+            Jr = (jnp.maximum(th("backlash")[nu:][self.bl_act] + jnp.asarray(self.bl_arm0), 1e-12)
+                  if len(self.bl_act) else None)
 
             def cint(x):
                 xi = x / dt + Ph
@@ -247,11 +263,26 @@ class Plant:
 
             def u_applied(a):
                 return (cint(a + h - tau) - cint(a - tau)) / h
+        nbl = len(self.bl_act)
+        if nbl:
+            ia, idf, gear = self.bl_act, self.bl_dof, jnp.asarray(self.bl_gear)
+            gp, bp = model.actuator_gainprm[ia], model.actuator_biasprm[ia]
+            safe_gp = jnp.where(jnp.abs(gp[:, 0]) > 0, gp[:, 0], 1.0)
+            aff = jnp.asarray(self.affine_bias[ia])
+            bias_at = lambda l, ld: jnp.where(aff, bp[:, 0] + bp[:, 1] * l + bp[:, 2] * ld, 0.0)
+            qadr = jnp.asarray(self.mj.jnt_qposadr[self.mj.dof_jntid[idf]])
+
+            def rotor_torque(d, u, p, wm):
+                """Load position/velocity and the motor torque on the rotor (servo terms at the rotor)."""
+                qd, vd = d.qpos[qadr], d.qvel[idf]
+                f_r = gp[:, 0] * u[ia] + bias_at(gear * (qd + p), gear * wm)
+                f_r = jnp.clip(f_r, model.actuator_forcerange[ia, 0], model.actuator_forcerange[ia, 1])
+                return qd, vd, gear * f_r
         amp = th("external_disturbance").reshape(K_EVENTS, nv + 2)
         A, tc, wd = amp[:, :nv], amp[:, nv], jnp.maximum(amp[:, nv + 1], 1e-6)
 
         def substep(carry, a):
-            d, p, w = carry
+            d, p, wm, acc = carry
             qfrc = jnp.zeros(nv)
             t = t0 + a
             z = (t - tc) / wd
@@ -259,34 +290,32 @@ class Plant:
             if nu:
                 u = jnp.clip(u_applied(a), cr_lo, cr_hi) + ub
                 if len(self.bl_act):
-                    ia, idf, gear = self.bl_act, self.bl_dof, jnp.asarray(self.bl_gear)
-                    gp, bp = model.actuator_gainprm[ia], model.actuator_biasprm[ia]
-                    qd, vd = d.qpos[jnp.asarray(self.mj.jnt_qposadr[self.mj.dof_jntid[idf]])], d.qvel[idf]
-                    aff = jnp.asarray(self.affine_bias[ia])
-                    bias_at = lambda l, ld: jnp.where(aff, bp[:, 0] + bp[:, 1] * l + bp[:, 2] * ld, 0.0)
-                    f_r = gp[:, 0] * u[ia] + bias_at(gear * (qd + p), gear * (vd + w))
-                    f_r = jnp.clip(f_r, model.actuator_forcerange[ia, 0], model.actuator_forcerange[ia, 1])
-                    tq = gear * f_r
-                    eng = ((p >= gap) & (tq >= 0)) | ((p <= -gap) & (tq <= 0))
-                    w1 = jnp.where(eng, 0.0, w + h * tq / Jr)
-                    p1 = p + h * w1
-                    hit = (jnp.abs(p1) >= gap) & ~eng
-                    p1 = jnp.clip(p1, -gap, gap)
-                    tc_ = jnp.where(eng, tq, 0.0) + jnp.where(hit, Jr * w1 / h, 0.0)
-                    w1 = jnp.where(hit, 0.0, w1)
+                    qd, vd, tq = rotor_torque(d, u, p, wm)
+                    # play at the end of this substep if the rotor ran free, with the load's last
+                    # acceleration as its prediction (a lagged estimate only decides the contact state)
+                    p_pred = p + h * (wm - vd) + h * h * (tq / Jr - acc)
                     active = gap > 0
+                    coupled = active & (jnp.abs(p_pred) >= gap)
+                    # coupled: the rotor rides with the load (its inertia becomes armature on the dof,
+                    # solved implicitly by MJX) and its momentum excess is delivered as a plastic
+                    # impact, J (wm − q̇) / h over one substep (zero once already engaged)
+                    qfrc = qfrc.at[idf].add(jnp.where(coupled, tq + Jr * (wm - vd) / h, 0.0))
+                    arm_add = jnp.where(active, jnp.where(coupled, Jr, 0.0) - jnp.asarray(self.bl_arm0), 0.0)
                     # cancel the actuator's own force on the joint (MJX force := 0) where play is active
-                    u_cancel = -bias_at(gear * qd, gear * vd) / jnp.where(jnp.abs(gp[:, 0]) > 0, gp[:, 0], 1.0)
+                    u_cancel = -bias_at(gear * qd, gear * vd) / safe_gp
                     u = u.at[ia].set(jnp.where(active, u_cancel, u[ia]))
-                    qfrc = qfrc.at[idf].add(jnp.where(active, tc_, 0.0))
-                    p = jnp.where(active, p1, 0.0)
-                    w = jnp.where(active, w1, 0.0)
                 d = d.replace(ctrl=u)
             d = d.replace(qfrc_applied=qfrc)
+            if nu and len(self.bl_act):
+                mstep = model.replace(dof_armature=model.dof_armature.at[idf].add(arm_add))
+                d = mjx.step(mstep, d)
+                v1 = d.qvel[idf]
+                wm1 = jnp.where(coupled, v1, wm + h * tq / Jr)
+                p1 = jnp.where(coupled, jnp.sign(p_pred) * gap, jnp.clip(p + h * (wm1 - v1), -gap, gap))
+                acc1 = (v1 - vd) / h
+                return (d, jnp.where(active, p1, 0.0), jnp.where(active, wm1, v1), acc1), None
             d = mjx.step(model, d)
-            return (d, p, w), None
-
-        nbl = len(self.bl_act)
+            return (d, p, wm, acc), None
 
         def logstep(carry, kk):
             a = (kk * n + jnp.arange(n)) * h
@@ -296,7 +325,36 @@ class Plant:
             ncon = jnp.sum(con < 1e-4) if con.shape[0] else jnp.zeros((), jnp.int32)
             return carry, (d.qpos, d.qvel, ncon, d.actuator_force if nu else jnp.zeros(0))
 
-        carry0 = (d, jnp.zeros(nbl), jnp.zeros(nbl))
+        if nbl:
+            # The play at the window start is not logged: replay it over the Hb logged steps before
+            # the start (same contact rule at the log rate, the load moving as logged, the command
+            # delay ignored), starting engaged on the side the motor pushes then, the rotor moving
+            # with the load. A crossing under a small torque can take longer than any delay window.
+            qh = jnp.concatenate([qhist - sb[None, :], (qpos0 - sb)[None, :]], 0)  # [Hb + 1, nq]
+            vh = jnp.concatenate([vhist, qvel0[None, :]], 0)
+            ch = jnp.concatenate([chist, uhist[Ph:Ph + 1]], 0)
+
+            def pre(c, j):
+                p, wm, _ = c
+                dj = d.replace(qpos=qh[j], qvel=vh[j])
+                uj = jnp.clip(ch[j], cr_lo, cr_hi) + ub
+                _, vl, tq = rotor_torque(dj, uj, p, wm)
+                vl1 = vh[j + 1][idf]
+                al = (vl1 - vl) / dt
+                p_pred = p + dt * (wm - vl) + dt * dt * (tq / Jr - al)
+                cpl = jnp.abs(p_pred) >= gap
+                wm1 = jnp.where(cpl, vl1, wm + dt * tq / Jr)
+                p1 = jnp.where(cpl, jnp.sign(p_pred) * gap, jnp.clip(p + dt * (wm1 - vl1), -gap, gap))
+                return (p1, wm1, al), None
+
+            d_first = d.replace(qpos=qh[0], qvel=vh[0])
+            _, _, tq_first = rotor_torque(d_first, jnp.clip(ch[0], cr_lo, cr_hi) + ub, jnp.zeros(nbl), vh[0][idf])
+            (p0, wm0, acc0), _ = lax.scan(pre, (jnp.sign(tq_first) * gap, vh[0][idf], jnp.zeros(nbl)),
+                                          jnp.arange(qhist.shape[0]))
+            active = gap > 0
+            carry0 = (d, jnp.where(active, p0, 0.0), jnp.where(active, wm0, qvel0[idf]), acc0)
+        else:
+            carry0 = (d, jnp.zeros(0), jnp.zeros(0), jnp.zeros(0))
         _, (qs, vs, ncon, af) = lax.scan(logstep, carry0, jnp.arange(W))
         yq = qs[:, self.out_qpos] + sb[self.out_qpos][None, :]
         yv = vs[:, self.out_qvel]
@@ -306,18 +364,19 @@ class Plant:
     def _jit(self):
         W = self.W
 
-        def batch(theta, qpos0, qvel0, uhist, t0, Wn, mx=None):
-            return jax.vmap(lambda q, v, u, t: self._sim(theta, q, v, u, t, Wn, mx))(qpos0, qvel0, uhist, t0)
+        def batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, Wn, mx=None):
+            return jax.vmap(lambda q, v, u, t, a, b, c: self._sim(theta, q, v, u, t, a, b, c, Wn, mx))(
+                qpos0, qvel0, uhist, t0, qh, vh, ch)
 
-        def fwd(theta, qpos0, qvel0, uhist, t0):
-            return batch(theta, qpos0, qvel0, uhist, t0, W)
+        def fwd(theta, qpos0, qvel0, uhist, t0, qh, vh, ch):
+            return batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, W)
 
-        def fwd1(theta, qpos0, qvel0, uhist, t0):
-            return batch(theta, qpos0, qvel0, uhist, t0, 1)
+        def fwd1(theta, qpos0, qvel0, uhist, t0, qh, vh, ch):
+            return batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, 1)
 
-        def rj(a, C, s, qpos0, qvel0, uhist, t0, y, mask, wsq, sig):
+        def rj(a, C, s, qpos0, qvel0, uhist, t0, qh, vh, ch, y, mask, wsq, sig):
             def r(s):
-                ys, _ = batch(a + C @ s, qpos0, qvel0, uhist, t0, W, self.mx_jac)
+                ys, _ = batch(a + C @ s, qpos0, qvel0, uhist, t0, qh, vh, ch, W, self.mx_jac)
                 out = (ys - y) / sig * mask * wsq[:, None, None]
                 return out, out
             return jax.jacfwd(r, has_aux=True)(s)
@@ -338,7 +397,8 @@ class Plant:
         ys, aux = [], {"qpos": [], "qvel": [], "ncon": [], "afrc": []}
         for _, k, c in self._chunks(w, size):
             uh = c.uhist[:, : self.Ph + 1] if one_step else c.uhist
-            y, a = f(theta, jnp.asarray(c.qpos0), jnp.asarray(c.qvel0), jnp.asarray(uh), jnp.asarray(c.t0))
+            y, a = f(theta, jnp.asarray(c.qpos0), jnp.asarray(c.qvel0), jnp.asarray(uh), jnp.asarray(c.t0),
+                     jnp.asarray(c.qhist), jnp.asarray(c.vhist), jnp.asarray(c.chist))
             ys.append(np.asarray(y)[:k])
             for key in aux:
                 aux[key].append(np.asarray(a[key])[:k])
@@ -370,7 +430,8 @@ class Plant:
                 other = Cp @ sp - Cj @ sp
                 Jc, r_c = self._rj(base + jnp.asarray(other), jnp.asarray(Cp[:, j * k:(j + 1) * k]),
                                    jnp.asarray(sp[j * k:(j + 1) * k]), jnp.asarray(c.qpos0), jnp.asarray(c.qvel0),
-                                   jnp.asarray(c.uhist), jnp.asarray(c.t0), jnp.asarray(c.y), jnp.asarray(c.mask),
+                                   jnp.asarray(c.uhist), jnp.asarray(c.t0), jnp.asarray(c.qhist),
+                                   jnp.asarray(c.vhist), jnp.asarray(c.chist), jnp.asarray(c.y), jnp.asarray(c.mask),
                                    jnp.sqrt(jnp.asarray(c.weight)), jnp.asarray(sig))
                 cols.append(np.asarray(Jc)[:n])
             if r_c is None:

@@ -183,6 +183,11 @@ def test_cli_writes_json_and_html(tmp_path):
     assert [r.get("p_adjusted") for r in again["ranking"]] == [r.get("p_adjusted") for r in data["ranking"]]
     strict = redecide(out, alpha=1e-9)  # below 2^-n for any held-out count here: nothing can pass
     assert strict["best_effect"] in ("none", "unexplained") and not any(r.get("significant") for r in strict["ranking"])
+    # the named effect carries its regime-stability refits (stable here), and the rule reads them back
+    st = data["ranking"][0]["stability"]
+    assert st["split"] == "speed" and len(st["slow"]) == len(st["fast"]) == data["ranking"][0]["n_params"]
+    flagged = redecide(out, stability_z=1e-12, stability_rel=0.0)  # any difference at all counts as drift
+    assert flagged["best_effect"] == "unexplained" and "slow and the fast half" in flagged["decision"]["reason"]
 
 
 def test_cli_reports_bad_log(tmp_path, capsys):
@@ -219,7 +224,8 @@ def test_noise_dominated_scales_are_raised():
     N, W = 40, 10
     rng = np.random.default_rng(0)
     w = Windows(qpos0=rng.standard_normal((N, 1)), qvel0=rng.standard_normal((N, 1)), uhist=np.zeros((N, W, 1)),
-                t0=np.zeros(N), y=np.zeros((N, W, 2)), mask=np.ones((N, W, 2)), weight=np.ones(N))
+                t0=np.zeros(N), y=np.zeros((N, W, 2)), mask=np.ones((N, W, 2)), weight=np.ones(N),
+                qhist=np.zeros((N, 0, 1)), vhist=np.zeros((N, 0, 1)), chist=np.zeros((N, 0, 1)))
 
     class Plant:  # y = (q0, 20·v0) over the window: velocity noise is amplified 20x in dim 1
         def predict(self, theta, win):

@@ -31,7 +31,8 @@ def setup():
 
 def _windows(lg, U, plant, starts=(0, 40, 90, 150)):
     y = np.concatenate([lg["qpos"], lg["qvel"]], 1)
-    return make_windows(lg["qpos"], lg["qvel"], U, lg["time"], y, np.ones_like(y), np.array(starts), W, plant.Ph)
+    return make_windows(lg["qpos"], lg["qvel"], U, lg["time"], y, np.ones_like(y), np.array(starts), W,
+                        plant.Ph, plant.Hb)
 
 
 def _theta(lay, **vals):
@@ -176,6 +177,40 @@ def test_backlash_neutral_and_active(setup):
     ys2, _ = _pred(plant, th, w)
     e1, e2 = np.abs(ys1 - ys0).max(), np.abs(ys2 - ys0).max()
     assert e1 > 1e-3 and e2 < e1
+
+
+def test_backlash_reproduces_the_plant_rotor(setup):
+    """The play model (coupling rule, impacts, replayed start state) against the benchmark plant,
+    where the gear play is a real rotor dof behind a stiff tendon limit in MuJoCo C: at the plant's
+    own gap and rotor inertia the window error drops well below the nominal one and below the best
+    look-alike (the rotor as plain armature), and it is smallest at the true gap."""
+    from ddc.gap import plant as P
+
+    m, lay, plant, _ = setup
+    gap = 0.05
+    quiet = P.PlantConfig(qpos_noise=0.0, qvel_noise=0.0, encoder_counts=0, slide_resolution=0.0,
+                          free_pos_noise=0.0, free_rot_noise=0.0)
+    pl = P.Plant(PEND, [{"name": "backlash", "joint": "hinge", "gap": gap}], quiet)
+    N = 700
+    u = P.multisine(np.random.default_rng(0), N, DT, [-1.5], [1.5])
+    lg = pl.run(N, [0.0], [0.0], u_ff=u).log
+    J = pl.pm.rotors[0]["rotor_inertia"]
+    s, sa = lay.slices["backlash"], lay.slices["armature"]
+    assert lay.lo[s.start + 1] < J < lay.hi[s.start + 1]
+    y = np.concatenate([lg["qpos"], lg["qvel"]], 1)
+    w = make_windows(lg["qpos"], lg["qvel"], lg["ctrl"], lg["time"], y, np.ones_like(y),
+                     np.arange(110, N - W - 2, 15), W, plant.Ph, plant.Hb)
+
+    def err(**kw):
+        th = lay.neutral.copy()
+        for k, v in kw.items():
+            th[{"gap": s.start, "J": s.start + 1, "arm": sa.start}[k]] = v
+        ys, _ = plant.predict(th, w)
+        return float(np.sqrt(np.mean((ys - w.y)[..., 1] ** 2)))  # velocity RMS [rad/s]
+
+    e_nom, e_true, e_arm = err(), err(gap=gap, J=J), err(arm=J)
+    assert e_true < 0.6 * e_nom and e_true < 0.7 * e_arm, (e_true, e_nom, e_arm)
+    assert e_true < min(err(gap=gap / 2, J=J), err(gap=2 * gap, J=J))
 
 
 def test_layout_priors_contain_neutral(setup):

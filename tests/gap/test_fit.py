@@ -30,7 +30,7 @@ def _setup(tmp_path, fields=None, seed=0):
     lay = build_layout(m, scales, ["hinge"])
     plant = get_plant(m, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
     plant.layout = lay
-    w = ds.windows(np.arange(min(ds.n_windows, 32)), plant.Ph)
+    w = ds.windows(np.arange(min(ds.n_windows, 32)), plant.Ph, Hb=plant.Hb)
     return m, ds, lay, plant, w, scales
 
 
@@ -159,3 +159,36 @@ def test_jacfwd_matches_finite_differences(tmp_path):
     # the jacfwd fit recovers the same friction as the difference fit
     fr = _fit(lay, plant, w, ds, "joint_coulomb_friction", scales, gradient="jacfwd")
     assert abs(fr.theta[fr.idx][0] - 0.2) < 0.006
+
+
+@pytest.mark.parametrize("law,inj,drift", [
+    ("viscous", {"name": "joint_viscous_damping", "joint": "hinge", "damping": 0.3}, False),
+    ("quadratic", {"name": "quadratic_drag", "joint": "hinge", "coef": 0.15}, True),
+])
+def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
+    """Viscous damping fitted to viscous data is the same on slow and fast windows; fitted to
+    quadratic drag (τ = −c v|v|, not in the library) it needs a larger coefficient at speed."""
+    from ddc.gap import plant as P
+    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts
+
+    m = mujoco.MjModel.from_xml_path(PEND)
+    T = int(DUR / DT)
+    pl = P.Plant(PEND, [inj], P.PlantConfig(qpos_noise=NOISE_Q, qvel_noise=NOISE_V, encoder_counts=0))
+    lg = pl.run(T, [0.0], [0.0], u_ff=excitation(T, DT, 1, 1.5, seed=11)).log
+    p = save_npz(tmp_path / "l.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    ds = build_dataset(m, [load_log(p, m)], window_s=0.3)
+    host = host_pass(m, ds)
+    scales = {"tau": host["tau_scale"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"], "fmax": host["fmax"],
+              "dt": DT, "contacts": False, "events": []}
+    lay = build_layout(m, scales, ["hinge"])
+    plant = get_plant(m, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
+    plant.layout = lay
+    w = ds.windows(np.arange(min(ds.n_windows, 32)), plant.Ph, Hb=plant.Hb)
+    fr = _fit(lay, plant, w, ds, "joint_viscous_damping", scales)
+    x0n = (ds.out_qpos, ds.noise[:1], ds.out_qvel, ds.noise[1:])
+    st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
+    assert st["n_windows"] == [16, 16]
+    assert drifts(st, DiagnoseConfig()) == drift, st
+    if drift:
+        assert st["fast"][0] > st["slow"][0]  # drag grows faster than linearly with speed
+    assert not drifts(st, DiagnoseConfig(stability_z=0.0))  # the switch

@@ -26,7 +26,7 @@ def _where(tmp_path, xml, lg, joints, acts):
     lay = build_layout(m, one, list(joints))
     plant = get_plant(m, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
     plant.layout = lay
-    w = ds.windows(np.arange(ds.n_windows), plant.Ph)
+    w = ds.windows(np.arange(ds.n_windows), plant.Ph, Hb=plant.Hb)
     _, err2 = window_errors(plant, lay.neutral, w, ds.sig)
     os_ = one_step(plant, ds, lay.neutral)
     host = host_pass(m, ds, os_)
