@@ -1093,7 +1093,8 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
                   config: P.PlantConfig = P.PlantConfig(), diagnose: Callable | None = None,
                   diagnose_options: Mapping | None = None, generate_only: bool = False,
                   chunk: int = 4, progress: bool = True, shard: tuple[int, int] | None = None,
-                  only: Sequence[str] | None = None, score_only: bool = False, redecide: bool = False) -> dict:
+                  only: Sequence[str] | None = None, score_only: bool = False, redecide: bool = False,
+                  redecide_overrides: Mapping | None = None) -> dict:
     """Plan, generate, diagnose (resumable) and score; returns the results dict.
 
     ``shard = (k, n)``: diagnose only the cases at plan positions ``k, k+n, ...`` (``0 <= k < n``),
@@ -1101,7 +1102,9 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     ``predictions/<id>.json``); ``only``: diagnose just these case ids; ``score_only``: diagnose
     nothing (re-score what is there, e.g. while other processes still run); ``redecide``: diagnose
     nothing, but re-derive every existing prediction's decision from its written diagnosis
-    (``ddc.gap.redecide``: current decision rules, no refitting; wall times kept). Scoring covers
+    (``ddc.gap.redecide``: current decision rules, no refitting; wall times kept;
+    ``redecide_overrides``: decision fields of ``DiagnoseConfig`` to change, e.g. an ablation
+    ``{"stability_z": 0}``). Scoring covers
     whatever predictions exist at the end (the report states ``n`` per system).
     """
     if shard is not None:
@@ -1165,7 +1168,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
             if not (pp.exists() and (dd / "heldout_errors.npz").exists()):
                 continue
             old = json.loads(pp.read_text())
-            data = _redecide(dd)
+            data = _redecide(dd, **dict(redecide_overrides or {}))
             Diagnosis(data=data).write(dd, html=False)  # the diagnosis' own writer (no arrays: npz kept)
             pred = to_prediction(data)
             pred.wall_s = float(old["wall_s"]) if old.get("wall_s") is not None else float("nan")
@@ -1213,6 +1216,8 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--redecide", action="store_true",
                     help="diagnose nothing; re-derive each prediction's decision from its written diagnosis "
                          "(current rules, no refitting), then score")
+    ap.add_argument("--redecide-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="with --redecide: change a DiagnoseConfig decision field (e.g. stability_z=0); repeatable")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
@@ -1228,6 +1233,25 @@ def _parse_shard(text):
     if not (n >= 1 and 0 <= k < n):
         raise SystemExit(f"--shard expects 0 <= K < N, got {text!r}")
     return (k, n)
+
+
+def _parse_sets(items) -> dict:
+    """``["stability_z=0", ...]`` → ``{"stability_z": 0.0}`` (numbers as float, true/false as bool)."""
+    from ddc.gap.diagnose import DiagnoseConfig
+
+    known = {f.name for f in dataclasses.fields(DiagnoseConfig)}
+    out = {}
+    for it in items:
+        k, sep, v = str(it).partition("=")
+        if not sep or k not in known:
+            raise SystemExit(f"--redecide-set expects FIELD=VALUE with FIELD a DiagnoseConfig field, got {it!r}")
+        out[k] = {"true": True, "false": False}.get(v.lower(), None)
+        if out[k] is None:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                raise SystemExit(f"--redecide-set {k}: not a number or true/false: {v!r}") from None
+    return out
 
 
 def PlantConfig_default(name):
@@ -1248,7 +1272,8 @@ def main(args=None) -> int:
                         progress=not getattr(args, "no_progress", False), shard=_parse_shard(getattr(args, "shard", None)),
                         only=[c for c in str(getattr(args, "only", "") or "").split(",") if c],
                         score_only=bool(getattr(args, "score_only", False)),
-                        redecide=bool(getattr(args, "redecide", False)))
+                        redecide=bool(getattr(args, "redecide", False)),
+                        redecide_overrides=_parse_sets(getattr(args, "redecide_set", []) or []))
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:

@@ -61,8 +61,9 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   on both halves; a look-alike of an out-of-library law does not (quadratic drag fitted as viscous
   damping needs a larger coefficient at speed). If some parameter's deviation from neutral differs
   between the halves by more than ``stability_rel`` of its mean size *and* by more than
-  ``stability_z`` combined Gauss–Newton standard deviations, the answer is ``"unexplained"``
-  (``stability_z = 0`` turns the check off). Not applied to ``external_disturbance`` or pairs.
+  ``stability_z`` combined Gauss–Newton standard deviations, the answer carries a warning, and
+  with ``stability_decides=True`` it becomes ``"unexplained"`` (``stability_z = 0`` turns the
+  check off). Not applied to ``external_disturbance`` or pairs.
 """
 from __future__ import annotations
 
@@ -107,8 +108,10 @@ class DiagnoseConfig:
       (its pulses are fitted on the windows they explain; see the module docstring).
     scale_noise_ratio: each dimension's scale is at least this many times its noise level
       (measurement + propagated over a window by the nominal model); 0 turns the floor off.
-    stability_z, stability_rel: the regime-stability rule (module docstring); ``stability_z = 0``
-      turns it off.
+    stability_z, stability_rel, stability_decides: the regime-stability check (module docstring):
+      the refits always run when ``stability_z > 0``; a drift is a warning on the answer, and turns
+      the answer into ``"unexplained"`` only with ``stability_decides=True`` (off by default: on a
+      fresh benchmark seed the rule cost a true answer and caught no look-alike, see docs/gap.md).
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -133,6 +136,7 @@ class DiagnoseConfig:
     disturbance_min_shrink: float = 0.9
     stability_z: float = 2.0
     stability_rel: float = 0.3
+    stability_decides: bool = False
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -613,8 +617,10 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                                    f"{cfg.unexplained_floor_ratio} x noise floor",
                     "none": "nothing significant and gap below that",
                     "stability": (f"the named single effect refitted on the slow and the fast half of the training "
-                                  f"windows: unexplained if a parameter differs by > {cfg.stability_rel} of its size "
-                                  f"and > {cfg.stability_z} sd" if cfg.stability_z > 0 else "off")}}
+                                  f"windows; a parameter differing by > {cfg.stability_rel} of its size and > "
+                                  f"{cfg.stability_z} sd is a drift: "
+                                  f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
+                                  if cfg.stability_z > 0 else "off")}}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -711,6 +717,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
 
     cands = [r for r in singles + pairs if r["significant"]]
     best = max(cands, key=lambda r: r["score"], default=None)
+    for r in singles:
+        if r.get("stability"):
+            r["stability"]["drift"] = drifts(r["stability"], cfg)
     bb_shrink = bb["shrink"] if bb else float("nan")
     if best is None and not (bb and bb["significant"]):
         if gap0 > cfg.unexplained_floor_ratio * floor:
@@ -726,24 +735,29 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
                   f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
                   f"(< {cfg.unexplained_ratio:.0%} of the black box)")
-    elif best.get("stability") and drifts(best["stability"], cfg):
-        st = best["stability"]
-        j = int(np.argmax(np.asarray(st["z"]) * (np.asarray(st["rel"]) > cfg.stability_rel)))
+    elif best.get("stability") and drifts(best["stability"], cfg) and cfg.stability_decides:
         best_effect = "unexplained"
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its fitted "
-                  f"{st['names'][j]} differs between the slow and the fast half of the data "
-                  f"({st['slow'][j]:.4g} vs {st['fast'][j]:.4g}, {st['z'][j]:.1f} sd): the gap follows a law "
-                  f"the library lacks")
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg)}: "
+                  f"the gap follows a law the library lacks")
     else:
         best_effect = best["effect"]
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
                   f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
+        if best.get("stability") and drifts(best["stability"], cfg):
+            reason += f"; caution: {_drift_text(best, cfg)} (possibly a look-alike of a law the library lacks)"
     # ranking: significant candidates by score, then the others by score (so ranking[0] is
     # best_effect whenever an effect is named)
     ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam)}
+
+
+def _drift_text(r: dict, cfg: DiagnoseConfig) -> str:
+    st = r["stability"]
+    j = int(np.argmax(np.asarray(st["z"]) * (np.asarray(st["rel"]) > cfg.stability_rel)))
+    return (f"its fitted {st['names'][j]} differs between the slow and the fast half of the data "
+            f"({st['slow'][j]:.4g} vs {st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
 
 
 def drifts(st: dict, cfg: DiagnoseConfig) -> bool:

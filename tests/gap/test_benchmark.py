@@ -201,3 +201,11 @@ def test_to_prediction_reads_the_diagnosis_json():
                             {"ground_friction[scale]": 0.5}) == pytest.approx(0.4)
     assert B.fitted_primary({"name": "backlash", "joint": "hinge", "gap": 0.03},
                             {"backlash[torque.gap]": 0.028, "backlash[torque.rotor_inertia]": 0.1}) == pytest.approx(0.028)
+
+
+def test_redecide_set_parses_decision_fields():
+    assert B._parse_sets(["stability_z=0", "alpha=0.05", "blackbox=false"]) == {
+        "stability_z": 0.0, "alpha": 0.05, "blackbox": False}
+    for bad in (["nope=1"], ["alpha"], ["alpha=x"]):
+        with pytest.raises(SystemExit):
+            B._parse_sets(bad)
