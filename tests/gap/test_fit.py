@@ -23,7 +23,12 @@ def _setup(tmp_path, fields=None, seed=0):
     U = excitation(T, DT, 1, 1.5, seed=seed + 11)
     lg = simulate_log(PEND, U, DT, fields=fields, qpos_noise=NOISE_Q, qvel_noise=NOISE_V, seed=seed)
     p = save_npz(tmp_path / f"l{seed}.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
-    ds = build_dataset(m, [load_log(p, m)], window_s=0.3)
+    return (m, *_prepare(m, p))
+
+
+def _prepare(m, log_path):
+    """Dataset, layout, compiled plant, the first 32 windows and the scales of one saved log."""
+    ds = build_dataset(m, [load_log(log_path, m)], window_s=0.3)
     host = host_pass(m, ds)
     scales = {"tau": host["tau_scale"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"], "fmax": host["fmax"],
               "dt": DT, "contacts": False, "events": []}
@@ -31,7 +36,7 @@ def _setup(tmp_path, fields=None, seed=0):
     plant = get_plant(m, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
     plant.layout = lay
     w = ds.windows(np.arange(min(ds.n_windows, 32)), plant.Ph, Hb=plant.Hb)
-    return m, ds, lay, plant, w, scales
+    return ds, lay, plant, w, scales
 
 
 def _fit(lay, plant, w, ds, eff, scales, gradient="fd"):
@@ -176,14 +181,7 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     pl = P.Plant(PEND, [inj], P.PlantConfig(qpos_noise=NOISE_Q, qvel_noise=NOISE_V, encoder_counts=0))
     lg = pl.run(T, [0.0], [0.0], u_ff=excitation(T, DT, 1, 1.5, seed=11)).log
     p = save_npz(tmp_path / "l.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
-    ds = build_dataset(m, [load_log(p, m)], window_s=0.3)
-    host = host_pass(m, ds)
-    scales = {"tau": host["tau_scale"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"], "fmax": host["fmax"],
-              "dt": DT, "contacts": False, "events": []}
-    lay = build_layout(m, scales, ["hinge"])
-    plant = get_plant(m, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
-    plant.layout = lay
-    w = ds.windows(np.arange(min(ds.n_windows, 32)), plant.Ph, Hb=plant.Hb)
+    ds, lay, plant, w, scales = _prepare(m, p)
     fr = _fit(lay, plant, w, ds, "joint_viscous_damping", scales)
     x0n = (ds.out_qpos, ds.noise[:1], ds.out_qvel, ds.noise[1:])
     st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
