@@ -278,6 +278,18 @@ class Plant:
                 f_r = gp[:, 0] * u[ia] + bias_at(gear * (qd + p), gear * wm)
                 f_r = jnp.clip(f_r, model.actuator_forcerange[ia, 0], model.actuator_forcerange[ia, 1])
                 return qd, vd, gear * f_r
+
+            # the play's contact rule, shared by the physics substeps and the pre-window replay:
+            # free play predicted over ``tau`` with the load's last acceleration; coupled if it
+            # reaches an end; then the rotor either rides with the load (new velocity v1) or flies
+            def play_predict(p, wm, vl, tq, acc, tau):
+                p_pred = p + tau * (wm - vl) + tau * tau * (tq / Jr - acc)
+                return p_pred, jnp.abs(p_pred) >= gap
+
+            def play_settle(p, wm, p_pred, coupled, v1, tq, tau):
+                wm1 = jnp.where(coupled, v1, wm + tau * tq / Jr)
+                p1 = jnp.where(coupled, jnp.sign(p_pred) * gap, jnp.clip(p + tau * (wm1 - v1), -gap, gap))
+                return p1, wm1
         amp = th("external_disturbance").reshape(K_EVENTS, nv + 2)
         A, tc, wd = amp[:, :nv], amp[:, nv], jnp.maximum(amp[:, nv + 1], 1e-6)
 
@@ -293,9 +305,9 @@ class Plant:
                     qd, vd, tq = rotor_torque(d, u, p, wm)
                     # play at the end of this substep if the rotor ran free, with the load's last
                     # acceleration as its prediction (a lagged estimate only decides the contact state)
-                    p_pred = p + h * (wm - vd) + h * h * (tq / Jr - acc)
+                    p_pred, reach = play_predict(p, wm, vd, tq, acc, h)
                     active = gap > 0
-                    coupled = active & (jnp.abs(p_pred) >= gap)
+                    coupled = active & reach
                     # coupled: the rotor rides with the load (its inertia becomes armature on the dof,
                     # solved implicitly by MJX) and its momentum excess is delivered as a plastic
                     # impact, J (wm − q̇) / h over one substep (zero once already engaged)
@@ -310,8 +322,7 @@ class Plant:
                 mstep = model.replace(dof_armature=model.dof_armature.at[idf].add(arm_add))
                 d = mjx.step(mstep, d)
                 v1 = d.qvel[idf]
-                wm1 = jnp.where(coupled, v1, wm + h * tq / Jr)
-                p1 = jnp.where(coupled, jnp.sign(p_pred) * gap, jnp.clip(p + h * (wm1 - v1), -gap, gap))
+                p1, wm1 = play_settle(p, wm, p_pred, coupled, v1, tq, h)
                 acc1 = (v1 - vd) / h
                 return (d, jnp.where(active, p1, 0.0), jnp.where(active, wm1, v1), acc1), None
             d = mjx.step(model, d)
@@ -341,10 +352,8 @@ class Plant:
                 _, vl, tq = rotor_torque(dj, uj, p, wm)
                 vl1 = vh[j + 1][idf]
                 al = (vl1 - vl) / dt
-                p_pred = p + dt * (wm - vl) + dt * dt * (tq / Jr - al)
-                cpl = jnp.abs(p_pred) >= gap
-                wm1 = jnp.where(cpl, vl1, wm + dt * tq / Jr)
-                p1 = jnp.where(cpl, jnp.sign(p_pred) * gap, jnp.clip(p + dt * (wm1 - vl1), -gap, gap))
+                p_pred, cpl = play_predict(p, wm, vl, tq, al, dt)
+                p1, wm1 = play_settle(p, wm, p_pred, cpl, vl1, tq, dt)
                 return (p1, wm1, al), None
 
             d_first = d.replace(qpos=qh[0], qvel=vh[0])
