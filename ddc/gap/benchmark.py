@@ -1104,7 +1104,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     nothing, but re-derive every existing prediction's decision from its written diagnosis
     (``ddc.gap.redecide``: current decision rules, no refitting; wall times kept;
     ``redecide_overrides``: decision fields of ``DiagnoseConfig`` to change, e.g. an ablation
-    ``{"stability_z": 0}``). Scoring covers
+    ``{"stability_alpha": 0}``). Scoring covers
     whatever predictions exist at the end (the report states ``n`` per system).
     """
     if shard is not None:
@@ -1217,7 +1217,7 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
                     help="diagnose nothing; re-derive each prediction's decision from its written diagnosis "
                          "(current rules, no refitting), then score")
     ap.add_argument("--redecide-set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="with --redecide: change a DiagnoseConfig decision field (e.g. stability_z=0); repeatable")
+                    help="with --redecide: change a DiagnoseConfig decision field (e.g. stability_alpha=0); repeatable")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
@@ -1236,7 +1236,7 @@ def _parse_shard(text):
 
 
 def _parse_sets(items) -> dict:
-    """``["stability_z=0", ...]`` → ``{"stability_z": 0.0}`` (numbers as float, true/false as bool)."""
+    """``["stability_alpha=0", ...]`` → ``{"stability_alpha": 0.0}`` (numbers as float, true/false as bool)."""
     from ddc.gap.diagnose import DiagnoseConfig
 
     known = {f.name for f in dataclasses.fields(DiagnoseConfig)}

@@ -59,11 +59,27 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
 * Regime stability: the named single effect is refitted on the slower and the faster half of the
   training windows (their RMS normalized measured velocity). A constant of physics fits the same
   on both halves; a look-alike of an out-of-library law does not (quadratic drag fitted as viscous
-  damping needs a larger coefficient at speed). If some parameter's deviation from neutral differs
-  between the halves by more than ``stability_rel`` of its mean size *and* by more than
-  ``stability_z`` combined Gauss–Newton standard deviations, the answer carries a warning, and
-  with ``stability_decides=True`` it becomes ``"unexplained"`` (``stability_z = 0`` turns the
-  check off). Not applied to ``external_disturbance`` or pairs.
+  damping needs a larger coefficient at speed). In coordinates whitened by the halves' combined
+  Gauss–Newton standard deviations :math:`s_j = (sd_{slow,j}^2 + sd_{fast,j}^2)^{1/2}`, with
+  deviations from neutral :math:`a = \Delta_{slow}/s`, :math:`b = \Delta_{fast}/s`: the answer
+  *drifts* when :math:`\chi^2 = \lVert a - b\rVert^2` exceeds its :math:`\chi^2_p` quantile at
+  ``stability_alpha`` *and* :math:`\lVert a - b\rVert > ` ``stability_rel`` ×
+  :math:`(\lVert a\rVert + \lVert b\rVert)/2`. The norms let the well-determined parameters
+  that carry the effect decide; a per-parameter rule (the previous one) fired on minor parameters
+  whose one half sat at neutral (relative difference 2). A drift makes the answer
+  ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
+  check off. Not applied to ``external_disturbance`` or pairs.
+* Adequacy: a candidate's ``residual_ratio`` is its median held-out window error over the noise
+  floor (1: explained down to the noise). When the best single leaves more than
+  ``adequacy_ratio`` (5) noise floors, pairs are tried even above ``pair_threshold``, and a pair
+  may also beat its better member by cutting the member's median residual by
+  ``min_pair_residual_gain``. An answer still above ``adequacy_ratio`` whose fit lies within
+  ``bound_tol`` of a prior-box edge other than neutral is ``"unexplained"``: the library effect
+  was stretched to the edge of its physical range to mimic something else (on the benchmark arm,
+  joint springs and cogging fitted as armature at twice the joint's own inertia, leaving 13–74
+  noise floors; every correctly named single of seeds 0 and 1 left at most 1.6). An inadequate
+  answer inside its range is still named, with a "partial" caution: on hardware logs the floor
+  is never reached, and an effect fitted well inside its range is a part of the answer.
 """
 from __future__ import annotations
 
@@ -108,10 +124,14 @@ class DiagnoseConfig:
       (its pulses are fitted on the windows they explain; see the module docstring).
     scale_noise_ratio: each dimension's scale is at least this many times its noise level
       (measurement + propagated over a window by the nominal model); 0 turns the floor off.
-    stability_z, stability_rel, stability_decides: the regime-stability check (module docstring):
-      the refits always run when ``stability_z > 0``; a drift is a warning on the answer, and turns
-      the answer into ``"unexplained"`` only with ``stability_decides=True`` (off by default: on a
-      fresh benchmark seed the rule cost a true answer and caught no look-alike, see docs/gap.md).
+    adequacy_ratio, bound_tol, min_pair_residual_gain: the adequacy check (module docstring): an
+      answer whose median held-out window error stays above ``adequacy_ratio`` noise floors has
+      not explained the gap down to the noise; pairs are then tried, and if the answer's fit also
+      sits within ``bound_tol`` (fraction of the prior box) of a box edge other than neutral it is
+      a stretched look-alike and the answer is ``"unexplained"``.
+    stability_alpha, stability_rel, stability_decides: the regime-stability check (module
+      docstring): the refits run when ``stability_alpha > 0``; a drift turns the answer into
+      ``"unexplained"`` with ``stability_decides=True`` (default) and is only a caution otherwise.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -134,9 +154,12 @@ class DiagnoseConfig:
     unexplained_floor_ratio: float = 20.0
     scale_noise_ratio: float = 30.0
     disturbance_min_shrink: float = 0.9
-    stability_z: float = 2.0
+    adequacy_ratio: float = 5.0
+    bound_tol: float = 0.02
+    min_pair_residual_gain: float = 0.5
+    stability_alpha: float = 0.05
     stability_rel: float = 0.3
-    stability_decides: bool = False
+    stability_decides: bool = True
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -519,9 +542,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     t = time.time()
     pairs = []
     best_single = max(singles, key=lambda r: r["score"], default=None)
-    # pairs only where there is a gap to explain and singles that each explain part of it
-    if (best_single is not None and best_single["shrink"] < cfg.pair_threshold
-            and gap0 > cfg.unexplained_floor_ratio * floor):
+    # pairs only where there is a gap to explain and singles that each explain part of it: the best
+    # single explains too little of the gap, or leaves more than the noise can account for
+    if (best_single is not None and gap0 > cfg.unexplained_floor_ratio * floor
+            and (best_single["shrink"] < cfg.pair_threshold
+                 or residual_ratio(best_single["_e"], floor) > cfg.adequacy_ratio)):
         top = [r for r in sorted(singles, key=lambda r: -r["score"]) if r["shrink"] >= 0.5 * cfg.min_shrink
                and r["effect"] != "external_disturbance"][:cfg.pair_top]
         combos = [(a, b) for i, a in enumerate(top) for b in top[i + 1:]]
@@ -541,6 +566,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             better = a if a["shrink"] >= b["shrink"] else b
             r["p_value_vs_best_member"] = signflip_pvalue(better["_e"], e_after, seed=cfg.seed)
             r["_better_shrink"] = better["shrink"]
+            r["_better"] = better["effect"]
             r["score"] = r["shrink"] - cfg.complexity_penalty * r["n_params"]
             fits[name] = fr
             pairs.append(r)
@@ -562,13 +588,14 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     timing["blackbox_s"] = time.time() - t
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
-    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg)
+    box = {n: (float(a), float(b), float(c)) for n, a, b, c in zip(lay.names, lay.lo, lay.hi, lay.neutral)}
+    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box)
     t = time.time()
     b0 = dec["best"]
-    if (cfg.stability_z > 0 and b0 is not None and "+" not in b0["effect"]
+    if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
             and b0["effect"] != "external_disturbance"):
         b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed)
-        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg)
+        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box)
     timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
                                                                        "n_pairs", "n_family"))
@@ -595,6 +622,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     win_rec = best if best is not None else None
     how_far = {"gap_before": gap0, "noise_floor": floor, "noise_floor_target": tgt, "noise_floor_propagated": prop,
                "gap_before_over_floor": gap0 / max(floor, 1e-300),
+               "best_residual_over_floor": win_rec["residual_ratio"] if win_rec is not None else None,
                "best": how(win_rec), "best_pair": how(best_pair),
                "best_physical_candidate": how(best_phys),
                "per_dim_before": _per_dim(err2_0, w_ho.mask, ds.dims),
@@ -609,18 +637,26 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                                    f"and shrink >= {cfg.disturbance_min_shrink}; "
                                    f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
                     "score": f"shrink - {cfg.complexity_penalty} x n_params",
-                    "pairs": f"tried when best single shrink < {cfg.pair_threshold}; kept if significant, better "
+                    "pairs": f"tried when best single shrink < {cfg.pair_threshold} or its residual_ratio > "
+                             f"{cfg.adequacy_ratio:g}; kept if significant, better "
                              f"than the better member (sign-flip p < {cfg.alpha}/{n_pairs}) and by >= "
-                             f"{cfg.min_pair_gain} of shrink",
+                             f"{cfg.min_pair_gain} of shrink or {cfg.min_pair_residual_gain} of median residual",
                     "unexplained": f"black box significant and best physical shrink < {cfg.unexplained_ratio} x "
                                    f"black-box shrink; or nothing significant with gap > "
                                    f"{cfg.unexplained_floor_ratio} x noise floor",
                     "none": "nothing significant and gap below that",
+                    "adequacy": (f"residual_ratio = median held-out window error / noise floor; above "
+                                 f"{cfg.adequacy_ratio:g} the best single does not explain the gap down to the noise "
+                                 f"(pairs are tried; a pair may also win by cutting the median residual of its better "
+                                 f"member by >= {cfg.min_pair_residual_gain}); an answer above it whose fit lies within "
+                                 f"{cfg.bound_tol} of a prior-box edge other than neutral is 'unexplained' "
+                                 f"(a stretched look-alike), otherwise a 'partial' caution"),
                     "stability": (f"the named single effect refitted on the slow and the fast half of the training "
-                                  f"windows; a parameter differing by > {cfg.stability_rel} of its size and > "
-                                  f"{cfg.stability_z} sd is a drift: "
+                                  f"windows; in sd-whitened coordinates a difference with chi2 p < "
+                                  f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
+                                  f"deviation from neutral is a drift: "
                                   f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
-                                  if cfg.stability_z > 0 else "off")}}
+                                  if cfg.stability_alpha > 0 else "off")}}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -650,6 +686,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         "priors": {n: [float(lo), float(hi)] for n, lo, hi in zip(lay.names, lay.lo, lay.hi)
                    if not n.startswith("external_disturbance[pulse") or any(
                        n.startswith(f"external_disturbance[pulse{k}.") for k in range(len(events)))},
+        "neutral": {n: float(v) for n, v in zip(lay.names, lay.neutral) if not n.startswith("external_disturbance")},
         "timing": timing,
         "versions": _versions(),
     }
@@ -670,7 +707,44 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     return diag
 
 
-def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig) -> dict:
+def residual_ratio(e_after, floor: float) -> float:
+    """Adequacy statistic: median held-out window error after a candidate over the noise floor.
+
+    1 means the candidate explains the held-out windows down to the noise; the median keeps one
+    diverging window (a saturation onset missed by a step) from condemning an answer that fits
+    every other window.
+    """
+    e = np.asarray(e_after, float)
+    return float(np.median(e) / max(floor, 1e-300)) if e.size else math.inf
+
+
+def far_bound(r: dict, box: dict, tol: float) -> list:
+    """Parameters of entry ``r`` fitted within ``tol`` (fraction of the prior box) of a box edge
+    that is not the neutral value (more than 0.1 of the box from it: the edge at neutral means
+    "no effect", e.g. zero armature; a clipped neutral such as a saturation at +inf sits on its edge).
+
+    ``box``: name -> ``(lo, hi, neutral)``. Parameters without a finite standard deviation (no
+    effect on the predictions) are skipped: their value says nothing about the data.
+    """
+    out = []
+    for n, v in (r.get("params") or {}).items():
+        sd = (r.get("params_sd") or {}).get(n)
+        if n not in box or v is None or sd is None or not math.isfinite(sd):
+            continue
+        lo, hi, neu = box[n]
+        w = hi - lo
+        if not w > 0:
+            continue
+        pos = (v - lo) / w
+        pos_n = min(max((neu - lo) / w, 0.0), 1.0) if math.isfinite(neu) else (1.0 if neu > 0 else 0.0)
+        for b in (0.0, 1.0):
+            if abs(b - pos_n) > 0.1 and abs(pos - b) <= tol:
+                out.append(n)
+    return out
+
+
+def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig,
+           box: dict | None = None) -> dict:
     """Significance of every candidate and the verdict (rules in the module docstring).
 
     Pure in its inputs: candidate entries (``effect, shrink, gap_before, gap_after, score`` and
@@ -680,8 +754,15 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     nominal gap. Sets ``p_value``, ``p_adjusted`` and ``significant`` on the entries and returns
     ``{best_effect, verdict, reason, best, ranked, n_tests, n_pairs, n_family}`` (``ranked``: the
     fitted entries in ranking order). :func:`redecide` feeds it from a written diagnosis, so the
-    decision can be re-derived (another ``alpha``, say) without refitting.
+    decision can be re-derived (another ``alpha``, say) without refitting. ``box``: parameter name
+    -> ``(lo, hi, neutral)`` of the prior (for :func:`far_bound`; without it nothing is at a bound).
+    Sets ``residual_ratio`` and ``at_far_bound`` on every fitted entry.
     """
+    box = box or {}
+    for r in singles + pairs:
+        r["residual_ratio"] = residual_ratio(r["_e"], floor)
+        r["at_far_bound"] = far_bound(r, box, cfg.bound_tol)
+    by_name = {r["effect"]: r for r in singles}
     # physical candidates form one family (step-down max-T); the black box answers another question
     # (is the gap explainable at all) and is tested on its own: its large per-window swings would
     # otherwise dominate the family's null maximum (spot-0-019: ground friction improved all 16
@@ -708,8 +789,14 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     for r in singles:
         r["significant"] = significant(r)
     for r in pairs:
+        # a pair must add to its better member: more shrink, or (where that member already removes
+        # most of the gap but not down to the noise) a much smaller typical residual
+        mb = by_name.get(r.get("_better"))
+        res_gain = (1 - np.median(r["_e"]) / max(float(np.median(mb["_e"])), 1e-300)) if mb is not None else 0.0
+        r["residual_gain_vs_best_member"] = float(res_gain)
         r["significant"] = bool(significant(r) and r["p_value_vs_best_member"] < cfg.alpha / n_pairs and
-                                r["shrink"] - r["_better_shrink"] >= cfg.min_pair_gain)
+                                (r["shrink"] - r["_better_shrink"] >= cfg.min_pair_gain
+                                 or res_gain >= cfg.min_pair_residual_gain))
     if bb:
         pb = signflip_pvalue(e0, e_bb, seed=cfg.seed)
         bb["p_value"], bb["p_adjusted"] = pb, pb
@@ -735,6 +822,12 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
                   f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
                   f"(< {cfg.unexplained_ratio:.0%} of the black box)")
+    elif best["residual_ratio"] > cfg.adequacy_ratio and best["at_far_bound"]:
+        best_effect = "unexplained"
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its typical held-out "
+                  f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.adequacy_ratio:g}) and "
+                  f"its fit is stretched to the edge of its prior range ({', '.join(best['at_far_bound'])}): "
+                  f"a look-alike of a law the library lacks")
     elif best.get("stability") and drifts(best["stability"], cfg) and cfg.stability_decides:
         best_effect = "unexplained"
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg)}: "
@@ -743,6 +836,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         best_effect = best["effect"]
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
                   f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
+        if best["residual_ratio"] > cfg.adequacy_ratio:
+            reason += (f"; partial: its typical held-out window error stays {best['residual_ratio']:.3g}x the noise "
+                       f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
         if best.get("stability") and drifts(best["stability"], cfg):
             reason += f"; caution: {_drift_text(best, cfg)} (possibly a look-alike of a law the library lacks)"
     # ranking: significant candidates by score, then the others by score (so ranking[0] is
@@ -755,24 +851,50 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
 
 def _drift_text(r: dict, cfg: DiagnoseConfig) -> str:
     st = r["stability"]
-    j = int(np.argmax(np.asarray(st["z"]) * (np.asarray(st["rel"]) > cfg.stability_rel)))
-    return (f"its fitted {st['names'][j]} differs between the slow and the fast half of the data "
-            f"({st['slow'][j]:.4g} vs {st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
+    w = _whitened(st)
+    j = int(w["dominant"])
+    return (f"its fit differs between the slow and the fast half of the data (chi2 p = {w['p']:.2g}, "
+            f"difference {w['rel']:.2f} of its size; most in {st['names'][j]}: {st['slow'][j]:.4g} vs "
+            f"{st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
+
+
+def _whitened(st: dict) -> dict:
+    """Chi-square and relative norm of a :func:`_regime_stability` record (module docstring)."""
+    from scipy import stats
+
+    slow, fast = np.asarray(st["slow"], float), np.asarray(st["fast"], float)
+    neu = np.asarray(st.get("neutral", np.zeros_like(slow)), float)
+    if "sd_slow" in st:
+        sc = np.hypot(np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
+    else:  # records written before the sds were stored: z = |slow - fast| / s
+        sc = np.abs(slow - fast) / np.maximum(np.asarray(st["z"], float), 1e-300)
+    ok = np.isfinite(sc) & (sc > 0)
+    if not ok.any():
+        return {"chi2": 0.0, "dof": 0, "p": 1.0, "rel": 0.0, "dominant": 0}
+    a, b = (slow - neu)[ok] / sc[ok], (fast - neu)[ok] / sc[ok]
+    d = a - b
+    chi2 = float(d @ d)
+    rel = float(np.linalg.norm(d) / max((np.linalg.norm(a) + np.linalg.norm(b)) / 2, 1e-300))
+    return {"chi2": chi2, "dof": int(ok.sum()), "p": float(stats.chi2.sf(chi2, int(ok.sum()))), "rel": rel,
+            "dominant": int(np.flatnonzero(ok)[np.argmax(np.abs(d))])}
 
 
 def drifts(st: dict, cfg: DiagnoseConfig) -> bool:
-    """The regime-stability rule on a :func:`_regime_stability` record."""
-    z, rel = np.asarray(st["z"], float), np.asarray(st["rel"], float)
-    return bool(cfg.stability_z > 0 and np.any((z > cfg.stability_z) & (rel > cfg.stability_rel)))
+    """The regime-stability rule on a :func:`_regime_stability` record (module docstring)."""
+    if not cfg.stability_alpha > 0:
+        return False
+    w = _whitened(st)
+    return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
 def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict:
     """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w``.
 
     Speed of a window: RMS over its steps of the measured velocities normalized by their scales.
-    Both refits start at the full fit. Per parameter ``j`` (deviation from neutral ``Δ``):
-    ``z_j = |Δ_slow − Δ_fast| / sqrt(sd_slow² + sd_fast²)`` (Gauss–Newton sds) and
-    ``rel_j = |Δ_slow − Δ_fast| / ((|Δ_slow| + |Δ_fast|) / 2)``.
+    Both refits start at the full fit. Records the halves' values and Gauss–Newton sds, and per
+    parameter ``j`` (deviation from neutral ``Δ``) ``z_j = |Δ_slow − Δ_fast| / sqrt(sd_slow² +
+    sd_fast²)`` and ``rel_j = |Δ_slow − Δ_fast| / ((|Δ_slow| + |Δ_fast|) / 2)`` for the report;
+    :func:`drifts` decides on their whitened norms.
     """
     nq = len(ds.out_qpos)
     v = np.asarray(w.y)[:, :, nq:] / ds.sig[nq:]
@@ -792,6 +914,8 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict
     diff = np.abs(th[0] - th[1])
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()
+    out["neutral"] = lay.neutral[idx].tolist()
+    out["sd_slow"], out["sd_fast"] = sd[0].tolist(), sd[1].tolist()
     out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
     out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
     return out
@@ -817,26 +941,49 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
         cfg = dataclasses.replace(cfg, **overrides)
     fitted = [r for r in data["ranking"] if r.get("status") == "fitted"]
     by = {r["effect"]: r for r in fitted}
+    neutral = data.get("neutral") or {}
+    box = {n: (lo, hi, neutral[n] if n in neutral else _neutral_of(n, lo, hi))
+           for n, (lo, hi) in (data.get("priors") or {}).items()}
     for r in fitted:
         r["_e"] = np.asarray(z[f"e_after:{r['effect']}"], float)
+        st = r.get("stability")
+        if st and "neutral" not in st:  # written before the record kept it
+            st["neutral"] = [box[n][2] if n in box else 0.0 for n in st["names"]]
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:
         r["_better_shrink"] = max(by[m]["shrink"] for m in r["effects"])
+        r["_better"] = max(r["effects"], key=lambda m: by[m]["shrink"])
     bb = data.get("blackbox")
     e_bb = np.asarray(z["e_after:blackbox"], float) if (bb and "e_after:blackbox" in z.files) else None
     hf = data["how_far"]
     dec = decide(singles, pairs, bb if e_bb is not None else None, np.asarray(z["e_before"], float), e_bb,
-                 hf["noise_floor"], hf["gap_before"], cfg)
+                 hf["noise_floor"], hf["gap_before"], cfg, box)
     for r in fitted:
         r.pop("_e", None)
         r.pop("_better_shrink", None)
+        r.pop("_better", None)
     data["ranking"] = dec["ranked"] + [r for r in data["ranking"] if r.get("status") != "fitted"]
     data["best_effect"] = dec["best_effect"]
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True)
+    if isinstance(data.get("how_far"), dict):
+        data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None
     return _clean(data)
+
+
+def _neutral_of(name: str, lo: float, hi: float) -> float:
+    """Neutral value of a parameter of a diagnosis written before ``neutral`` was recorded (the
+    conventions of ``ddc.gap.effects.build_layout``)."""
+    eff = name.split("[", 1)[0]
+    if eff in ("actuator_gain", "ground_friction"):
+        return 1.0
+    if eff == "actuator_saturation":
+        return math.inf
+    if eff == "backlash" and name.endswith(".rotor_inertia]"):
+        return lo + 0.02 / 0.199 * (hi - lo)  # 0.02 of the dof inertia in a [0.001, 0.2] box
+    return 0.0
 
 
 def _signature(m, ds, onestep_nom, onestep_eff):

@@ -204,8 +204,8 @@ def test_to_prediction_reads_the_diagnosis_json():
 
 
 def test_redecide_set_parses_decision_fields():
-    assert B._parse_sets(["stability_z=0", "alpha=0.05", "blackbox=false"]) == {
-        "stability_z": 0.0, "alpha": 0.05, "blackbox": False}
+    assert B._parse_sets(["stability_alpha=0", "alpha=0.05", "blackbox=false"]) == {
+        "stability_alpha": 0.0, "alpha": 0.05, "blackbox": False}
     for bad in (["nope=1"], ["alpha"], ["alpha=x"]):
         with pytest.raises(SystemExit):
             B._parse_sets(bad)

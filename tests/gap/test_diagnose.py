@@ -186,9 +186,9 @@ def test_cli_writes_json_and_html(tmp_path):
     # the named effect carries its regime-stability refits (stable here), and the rule reads them back
     st = data["ranking"][0]["stability"]
     assert st["split"] == "speed" and len(st["slow"]) == len(st["fast"]) == data["ranking"][0]["n_params"]
-    flagged = redecide(out, stability_z=1e-12, stability_rel=0.0, stability_decides=True)  # any difference drifts
+    flagged = redecide(out, stability_alpha=1.0, stability_rel=0.0)  # any difference drifts; drifts decide
     assert flagged["best_effect"] == "unexplained" and "slow and the fast half" in flagged["decision"]["reason"]
-    warned = redecide(out, stability_z=1e-12, stability_rel=0.0)  # by default a drift only cautions
+    warned = redecide(out, stability_alpha=1.0, stability_rel=0.0, stability_decides=False)  # only a caution
     assert warned["best_effect"] == data["best_effect"] and "caution" in warned["decision"]["reason"]
     assert warned["ranking"][0]["stability"]["drift"] and not data["ranking"][0]["stability"]["drift"]
 

@@ -189,4 +189,4 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     assert drifts(st, DiagnoseConfig()) == drift, st
     if drift:
         assert st["fast"][0] > st["slow"][0]  # drag grows faster than linearly with speed
-    assert not drifts(st, DiagnoseConfig(stability_z=0.0))  # the switch
+    assert not drifts(st, DiagnoseConfig(stability_alpha=0.0))  # the switch

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Withheld-effect benchmark cases of several seeds on one many-core CPU host (the device machine's
+# host CPUs, or a workstation): generate every seed's logs, then diagnose the cases one process per
+# core (xargs slots pinned with taskset, so XLA does not oversubscribe the cores). Resumable: a case
+# with a prediction is skipped by benchmarks.gap_benchmark itself.
+# Usage: GAP_SYSTEMS=pendulum,cartpole,arm GAP_SEEDS="0 1 2" GAP_PROCS=15 bash scripts/gap_cases.sh ROOT
+#   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
+set -u
+ROOT=${1:?output root}
+SYS=${GAP_SYSTEMS:-pendulum,cartpole,arm}
+SEEDS=${GAP_SEEDS:-0}
+PROCS=${GAP_PROCS:-$(( $(nproc) - 1 ))}
+mkdir -p "$ROOT"
+export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1
+for s in $SEEDS; do
+  python3 -m benchmarks.gap_benchmark --systems "$SYS" --seed "$s" --generate-only --out "$ROOT/seed$s" --no-progress \
+    > "$ROOT/gen$s.log" 2>&1 || { echo "generation of seed $s failed"; tail -n 5 "$ROOT/gen$s.log"; exit 1; }
+done
+# one job per (seed, case), round-robin over seeds so that every seed advances together
+python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF'
+import json, sys
+root, seeds = sys.argv[1], sys.argv[2:]
+ids = {s: sorted(json.load(open(f"{root}/seed{s}/labels.json"))) for s in seeds}
+for i in range(max(len(v) for v in ids.values())):
+    for s in seeds:
+        if i < len(ids[s]):
+            print(s, ids[s][i])
+EOF
+echo "$(wc -l < "$ROOT/jobs.txt") jobs on $PROCS processes"
+xargs -P "$PROCS" -L 1 --process-slot-var=SLOT bash -c \
+  'taskset -c $(( (SLOT + 1) % $(nproc) )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
+     --out '"$ROOT"'/seed"$0" --only "$1" --no-progress > '"$ROOT"'/seed"$0"/"$1".log 2>&1; echo "$(date +%T) $0 $1 rc=$?"' \
+  < "$ROOT/jobs.txt" >> "$ROOT/jobs.log" 2>&1
+echo "done: $(wc -l < "$ROOT/jobs.log") jobs"

@@ -1,0 +1,130 @@
+"""The pure decision rules of ``ddc.gap.diagnose.decide`` on hand-built candidate entries.
+
+Held-out window errors are built so that each rule's statistic sits on a known side of its
+threshold; no model is fitted, so every branch is checked in milliseconds.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from ddc.gap.diagnose import DiagnoseConfig, _whitened, decide, drifts, far_bound, residual_ratio
+
+FLOOR = 1.0
+N = 20  # held-out windows: 2^-20 is far below any alpha, so a window-wise improvement is significant
+E0 = np.full(N, 400.0) * np.linspace(0.8, 1.2, N)  # nominal errors: 400 noise floors
+
+
+def entry(effect, e_after, params=None, sd=None, n_params=1):
+    e_after = np.asarray(e_after, float)
+    gap0, gap1 = float(E0.mean()), float(e_after.mean())
+    params = params if params is not None else {f"{effect}[j]": 0.5}
+    return {"effect": effect, "status": "fitted", "effects": effect.split("+"), "n_params": n_params,
+            "params": params, "params_sd": sd if sd is not None else {k: 0.01 for k in params},
+            "gap_before": gap0, "gap_after": gap1, "shrink": 1 - gap1 / gap0,
+            "score": 1 - gap1 / gap0 - 0.005 * n_params, "_e": e_after}
+
+
+BOX = {"armature[j]": (0.0, 1.0, 0.0), "joint_viscous_damping[j]": (0.0, 1.0, 0.0)}
+
+
+def run(singles, pairs=(), cfg=DiagnoseConfig(), box=BOX):
+    return decide(list(singles), list(pairs), None, E0, None, FLOOR, float(E0.mean()), cfg, box)
+
+
+def test_residual_ratio_is_a_median_over_the_floor():
+    e = np.array([1.0, 2.0, 3.0, 1000.0])  # one diverging window does not move it
+    assert residual_ratio(e, 0.5) == pytest.approx(5.0)
+    assert residual_ratio(np.zeros(0), 1.0) == math.inf
+
+
+def test_far_bound_only_counts_the_edge_away_from_neutral():
+    box = {"a[x]": (0.0, 1.0, 0.0), "g[x]": (0.3, 3.0, 1.0), "s[x]": (0.05, 1.0, math.inf)}
+    r = {"params": {"a[x]": 0.99, "g[x]": 0.3, "s[x]": 1.0}, "params_sd": {"a[x]": 0.1, "g[x]": 0.1, "s[x]": 0.1}}
+    # armature-like at its top (neutral at the bottom): far; gain at 0.3 (0.26 of the box below
+    # neutral 1): far; saturation at its top (neutral +inf sits there): not far
+    assert far_bound(r, box, 0.02) == ["a[x]", "g[x]"]
+    assert far_bound(r, box, 0.005) == ["g[x]"]  # 0.99 is 0.01 of the box from the edge
+    r["params"]["a[x]"] = 0.0  # at the neutral edge: that is "no effect", not a stretched one
+    r["params"]["s[x]"] = 0.05  # saturation at 5 % of the force range: far
+    assert far_bound(r, box, 0.02) == ["g[x]", "s[x]"]
+    r["params_sd"]["g[x]"] = math.inf  # a parameter without effect on the predictions says nothing
+    assert far_bound(r, box, 0.02) == ["s[x]"]
+
+
+def test_adequate_answer_is_named_even_at_its_bound():
+    good = entry("armature", np.full(N, 1.2), {"armature[j]": 1.0})
+    dec = run([good])
+    assert dec["best_effect"] == "armature" and "partial" not in dec["reason"]
+    assert good["residual_ratio"] == pytest.approx(1.2) and good["at_far_bound"] == ["armature[j]"]
+
+
+def test_stretched_inadequate_answer_is_unexplained():
+    # removes 95 % of the gap but leaves 20 noise floors with its parameter at the top of its box
+    look = entry("armature", np.full(N, 20.0), {"armature[j]": 0.995})
+    dec = run([look])
+    assert dec["best_effect"] == "unexplained" and dec["verdict"] == "unexplained"
+    assert "stretched" in dec["reason"] and "armature[j]" in dec["reason"]
+    # the same fit well inside its box is a partial answer, named with a caution
+    part = entry("armature", np.full(N, 20.0), {"armature[j]": 0.5})
+    dec = run([part])
+    assert dec["best_effect"] == "armature" and "partial" in dec["reason"]
+    # and a looser threshold accepts the stretched one
+    dec = run([entry("armature", np.full(N, 20.0), {"armature[j]": 0.995})], cfg=DiagnoseConfig(adequacy_ratio=25.0))
+    assert dec["best_effect"] == "armature"
+
+
+def test_pair_wins_by_cutting_the_residual_of_its_better_member():
+    a = entry("armature", np.full(N, 12.0))  # 97 % shrink, 12 floors left
+    b = entry("joint_viscous_damping", np.full(N, 300.0))
+    pair = entry("armature+joint_viscous_damping", np.full(N, 1.1), n_params=2)
+    pair["p_value_vs_best_member"] = 2.0 ** -N  # better than the member in every window
+    pair["_better_shrink"], pair["_better"] = a["shrink"], "armature"
+    assert pair["shrink"] - a["shrink"] < DiagnoseConfig().min_pair_gain  # the shrink rule alone rejects it
+    dec = run([a, b], [pair])
+    assert pair["significant"] and pair["residual_gain_vs_best_member"] == pytest.approx(1 - 1.1 / 12.0)
+    assert dec["best_effect"] == "armature+joint_viscous_damping"
+    # without the residual rule the pair does not add enough
+    for r in (a, b, pair):
+        r.pop("significant", None)
+    dec = run([a, b], [pair], cfg=DiagnoseConfig(min_pair_residual_gain=2.0))
+    assert not pair["significant"] and dec["best_effect"] == "armature"
+
+
+def _record(slow, fast, sd_slow, sd_fast, neutral=None):
+    slow, fast = np.asarray(slow, float), np.asarray(fast, float)
+    z = np.abs(slow - fast) / np.hypot(sd_slow, sd_fast)
+    return {"names": [f"p{i}" for i in range(len(slow))], "slow": slow.tolist(), "fast": fast.tolist(),
+            "sd_slow": list(sd_slow), "sd_fast": list(sd_fast), "z": z.tolist(), "rel": [0.0] * len(slow),
+            "neutral": list(neutral if neutral is not None else np.zeros(len(slow)))}
+
+
+def test_drift_is_judged_on_the_whitened_norm():
+    cfg = DiagnoseConfig()
+    # the carrying parameter agrees (10 ± 0.1 on both halves); a minor one is at neutral on one
+    # half and 0.3 (2.1 sd) on the other: the old per-parameter rule fired (rel 2), the norm does not
+    minor = _record([10.0, 0.0], [10.05, 0.3], [0.1, 0.1], [0.1, 0.1])
+    w = _whitened(minor)
+    assert w["dof"] == 2 and w["rel"] < 0.05 and not drifts(minor, cfg)
+    # the carrying parameter itself moves 10 -> 14 at 0.5 sd per half: chi2 = 32, rel 0.33
+    drift = _record([10.0], [14.0], [0.5], [0.5])
+    w = _whitened(drift)
+    assert w["chi2"] == pytest.approx(32.0) and w["rel"] == pytest.approx(4 / 12) and drifts(drift, cfg)
+    assert not drifts(drift, DiagnoseConfig(stability_alpha=0.0))  # the switch
+    assert not drifts(drift, DiagnoseConfig(stability_rel=0.5))
+    # a big relative change that the data cannot resolve is no drift
+    assert not drifts(_record([1.0], [2.0], [2.0], [2.0]), cfg)
+    # deviations are taken from neutral (a gain of 1 is "no effect")
+    g = _record([1.5], [1.6], [0.01], [0.01], neutral=[1.0])
+    assert _whitened(g)["rel"] == pytest.approx(0.1 / 0.55) and not drifts(g, cfg)
+    # records written before the sds were stored fall back on z = |slow - fast| / s
+    old = {k: v for k, v in drift.items() if k not in ("sd_slow", "sd_fast")}
+    assert _whitened(old)["chi2"] == pytest.approx(32.0)
+
+
+def test_drift_decides_by_default_and_cautions_on_request():
+    r = entry("joint_viscous_damping", np.full(N, 1.0), {"joint_viscous_damping[j]": 0.2})
+    r["stability"] = _record([0.1], [0.3], [0.01], [0.01])
+    assert run([r])["best_effect"] == "unexplained"
+    dec = run([r], cfg=DiagnoseConfig(stability_decides=False))
+    assert dec["best_effect"] == "joint_viscous_damping" and "caution" in dec["reason"]
