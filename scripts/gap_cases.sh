@@ -4,12 +4,14 @@
 # core (xargs slots pinned with taskset, so XLA does not oversubscribe the cores). Resumable: a case
 # with a prediction is skipped by benchmarks.gap_benchmark itself.
 # Usage: GAP_SYSTEMS=pendulum,cartpole,arm GAP_SEEDS="0 1 2" GAP_PROCS=15 bash scripts/gap_cases.sh ROOT
+#   GAP_ONLY=id,id,... restricts the cases (all of the seeds' otherwise); GAP_CPP cores per process (1).
 #   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
 set -u
 ROOT=${1:?output root}
 SYS=${GAP_SYSTEMS:-pendulum,cartpole,arm}
 SEEDS=${GAP_SEEDS:-0}
-PROCS=${GAP_PROCS:-$(( $(nproc) - 1 ))}
+CPP=${GAP_CPP:-1}
+PROCS=${GAP_PROCS:-$(( $(nproc) / CPP ))}
 mkdir -p "$ROOT"
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1
 for s in $SEEDS; do
@@ -17,10 +19,11 @@ for s in $SEEDS; do
     > "$ROOT/gen$s.log" 2>&1 || { echo "generation of seed $s failed"; tail -n 5 "$ROOT/gen$s.log"; exit 1; }
 done
 # one job per (seed, case), round-robin over seeds so that every seed advances together
-python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF'
-import json, sys
+GAP_ONLY=${GAP_ONLY:-} python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF'
+import json, os, sys
 root, seeds = sys.argv[1], sys.argv[2:]
-ids = {s: sorted(json.load(open(f"{root}/seed{s}/labels.json"))) for s in seeds}
+only = set(filter(None, os.environ["GAP_ONLY"].split(",")))
+ids = {s: sorted(i for i in json.load(open(f"{root}/seed{s}/labels.json")) if not only or i in only) for s in seeds}
 for i in range(max(len(v) for v in ids.values())):
     for s in seeds:
         if i < len(ids[s]):
@@ -28,7 +31,7 @@ for i in range(max(len(v) for v in ids.values())):
 EOF
 echo "$(wc -l < "$ROOT/jobs.txt") jobs on $PROCS processes"
 xargs -P "$PROCS" -L 1 --process-slot-var=SLOT bash -c \
-  'taskset -c $(( (SLOT + 1) % $(nproc) )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
+  'a=$(( (SLOT * '"$CPP"') % $(nproc) )); taskset -c $a-$(( a + '"$CPP"' - 1 )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
      --out '"$ROOT"'/seed"$0" --only "$1" --no-progress > '"$ROOT"'/seed"$0"/"$1".log 2>&1; echo "$(date +%T) $0 $1 rc=$?"' \
   < "$ROOT/jobs.txt" >> "$ROOT/jobs.log" 2>&1
 echo "done: $(wc -l < "$ROOT/jobs.log") jobs"

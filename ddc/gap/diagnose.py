@@ -66,7 +66,9 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   ``stability_alpha`` *and* :math:`\lVert a - b\rVert > ` ``stability_rel`` ×
   :math:`(\lVert a\rVert + \lVert b\rVert)/2`. The norms let the well-determined parameters
   that carry the effect decide; a per-parameter rule (the previous one) fired on minor parameters
-  whose one half sat at neutral (relative difference 2). A drift makes the answer
+  whose one half sat at neutral (relative difference 2). Parameters that either half fitted
+  within ``bound_tol`` of a box edge are left out (an sd at an active bound is one-sided and can
+  be arbitrarily small). A drift makes the answer
   ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
   check off. Not applied to ``external_disturbance`` or pairs.
 * Adequacy: a candidate's ``residual_ratio`` is its median held-out window error over the noise
@@ -851,15 +853,20 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
 
 def _drift_text(r: dict, cfg: DiagnoseConfig) -> str:
     st = r["stability"]
-    w = _whitened(st)
+    w = _whitened(st, cfg.bound_tol)
     j = int(w["dominant"])
     return (f"its fit differs between the slow and the fast half of the data (chi2 p = {w['p']:.2g}, "
             f"difference {w['rel']:.2f} of its size; most in {st['names'][j]}: {st['slow'][j]:.4g} vs "
             f"{st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
 
 
-def _whitened(st: dict) -> dict:
-    """Chi-square and relative norm of a :func:`_regime_stability` record (module docstring)."""
+def _whitened(st: dict, tol: float = 0.02) -> dict:
+    """Chi-square and relative norm of a :func:`_regime_stability` record (module docstring).
+
+    Parameters that either half fitted within ``tol`` of a prior-box edge are left out: a
+    Gauss–Newton sd at an active bound is one-sided and can be arbitrarily small (seed-2 cartpole:
+    a slider sensor bias without effect went from −0.05 to +0.05, both edges, at "10⁴ sd").
+    """
     from scipy import stats
 
     slow, fast = np.asarray(st["slow"], float), np.asarray(st["fast"], float)
@@ -869,6 +876,12 @@ def _whitened(st: dict) -> dict:
     else:  # records written before the sds were stored: z = |slow - fast| / s
         sc = np.abs(slow - fast) / np.maximum(np.asarray(st["z"], float), 1e-300)
     ok = np.isfinite(sc) & (sc > 0)
+    if "lo" in st and "hi" in st:
+        lo, hi = np.asarray(st["lo"], float), np.asarray(st["hi"], float)
+        w = np.maximum(hi - lo, 1e-300)
+        for v in (slow, fast):
+            pos = (v - lo) / w
+            ok &= (pos > tol) & (pos < 1 - tol)
     if not ok.any():
         return {"chi2": 0.0, "dof": 0, "p": 1.0, "rel": 0.0, "dominant": 0}
     a, b = (slow - neu)[ok] / sc[ok], (fast - neu)[ok] / sc[ok]
@@ -883,7 +896,7 @@ def drifts(st: dict, cfg: DiagnoseConfig) -> bool:
     """The regime-stability rule on a :func:`_regime_stability` record (module docstring)."""
     if not cfg.stability_alpha > 0:
         return False
-    w = _whitened(st)
+    w = _whitened(st, cfg.bound_tol)
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
@@ -915,6 +928,7 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()
     out["neutral"] = lay.neutral[idx].tolist()
+    out["lo"], out["hi"] = lay.lo[idx].tolist(), lay.hi[idx].tolist()
     out["sd_slow"], out["sd_fast"] = sd[0].tolist(), sd[1].tolist()
     out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
     out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
@@ -947,8 +961,10 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     for r in fitted:
         r["_e"] = np.asarray(z[f"e_after:{r['effect']}"], float)
         st = r.get("stability")
-        if st and "neutral" not in st:  # written before the record kept it
+        if st and "neutral" not in st:  # written before the record kept these
             st["neutral"] = [box[n][2] if n in box else 0.0 for n in st["names"]]
+        if st and "lo" not in st and all(n in box for n in st["names"]):
+            st["lo"], st["hi"] = [box[n][0] for n in st["names"]], [box[n][1] for n in st["names"]]
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:

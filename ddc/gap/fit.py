@@ -379,7 +379,10 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * width
         if simex is not None:  # the correction's own Monte-Carlo error and half its size as model doubt
             sd = np.sqrt(sd ** 2 + simex["sd"] ** 2 + (0.5 * simex["bias"]) ** 2)
-        zero = np.max(np.abs(J), 0) == 0
+        # no effect: an all-zero column, or one so small next to the others (in prior-scaled
+        # coordinates) that the pseudo-inverse truncates it and would report a zero variance
+        cn = np.linalg.norm(J, axis=0)
+        zero = (cn == 0) | (cn <= 1e-6 * cn.max())
         sd[zero] = np.inf
         for j in np.flatnonzero(zero):
             warnings.append(f"{layout.names[idx[j]]} has no effect on the predictions (not identifiable)")

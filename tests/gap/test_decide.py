@@ -128,3 +128,17 @@ def test_drift_decides_by_default_and_cautions_on_request():
     assert run([r])["best_effect"] == "unexplained"
     dec = run([r], cfg=DiagnoseConfig(stability_decides=False))
     assert dec["best_effect"] == "joint_viscous_damping" and "caution" in dec["reason"]
+
+
+def test_drift_ignores_parameters_at_a_box_edge():
+    # a parameter without effect slams from one edge of its box to the other between the halves,
+    # with the tiny one-sided sd a Gauss-Newton fit reports at an active bound; the carrying
+    # parameter agrees. Without the edge rule this is a 10^4-sd "drift".
+    st = _record([-0.05, -0.0752], [0.05, -0.0753], [1e-5, 0.0013], [2e-6, 0.0019])
+    assert drifts(st, DiagnoseConfig())  # no box known: the edge parameter decides
+    st["lo"], st["hi"] = [-0.05, -0.2], [0.05, 0.2]
+    w = _whitened(st)
+    assert w["dof"] == 1 and w["chi2"] < 1 and not drifts(st, DiagnoseConfig())
+    # the carrying parameter moving is still seen
+    st2 = dict(st, slow=[-0.05, -0.10], fast=[0.05, -0.05])
+    assert drifts(st2, DiagnoseConfig())
