@@ -998,7 +998,7 @@ def _neutral_of(name: str, lo: float, hi: float) -> float:
     if eff == "actuator_saturation":
         return math.inf
     if eff == "backlash" and name.endswith(".rotor_inertia]"):
-        return lo + 0.02 / 0.199 * (hi - lo)  # 0.02 of the dof inertia in a [0.001, 0.2] box
+        return lo + 0.019 / 0.199 * (hi - lo)  # 0.02 of the dof inertia in a [0.001, 0.2] box
     return 0.0
 
 

@@ -43,8 +43,10 @@ def summary_text(diag) -> str:
                  f"({hf['gap_before_over_floor']:.3g}x)   explainable fraction (>=): {d['explainable_fraction']:.1%}")
     if hf["best"]:
         b = hf["best"]
+        rr = hf.get("best_residual_over_floor")
         lines.append(f"  after {b['effect']}: {b['gap_after']:.4g}  shrink {b['shrink']:.1%} "
-                     f"[{_fmt(b['shrink_ci'][0], '.1%')}, {_fmt(b['shrink_ci'][1], '.1%')}]")
+                     f"[{_fmt(b['shrink_ci'][0], '.1%')}, {_fmt(b['shrink_ci'][1], '.1%')}]"
+                     + (f"   median window error {rr:.3g}x the noise floor" if rr is not None else ""))
     if d.get("blackbox"):
         bb = d["blackbox"]
         lines.append(f"  black box (GRU): shrink {bb['shrink']:.1%} (adjusted p = {bb['p_adjusted']:.2g})")
@@ -223,15 +225,18 @@ def _html(diag, pngs) -> str:
     rows = []
     for r in d["ranking"]:
         if r.get("status") != "fitted":
-            rows.append([e(r["effect"]), "not applicable", e(r.get("reason", "")), "", "", "", ""])
+            rows.append([e(r["effect"]), "not applicable", e(r.get("reason", "")), "", "", "", "", ""])
             continue
         ps = "<br>".join(f"{e(k)} = {_fmt(v)} [{_fmt(r['params_ci'][k][0])}, {_fmt(r['params_ci'][k][1])}] "
                          f"{e(r['units'][k])}" for k, v in r["params"].items())
+        warn = list(r["warnings"]) + ([f"at a prior-box edge: {', '.join(r['at_far_bound'])}"]
+                                      if r.get("at_far_bound") else [])
         rows.append([e(r["effect"]), f"{r['shrink']:.1%} [{_fmt(r['shrink_ci'][0], '.1%')}, "
                      f"{_fmt(r['shrink_ci'][1], '.1%')}]", f"{r['p_adjusted']:.2g} ({r['p_value']:.2g})", "yes" if r.get("significant") else "no",
-                     f"{r['gap_after']:.4g}", ps, e("; ".join(r["warnings"]))])
+                     f"{r['gap_after']:.4g}", _fmt(r.get("residual_ratio"), ".3g"), ps, e("; ".join(warn))])
     parts.append("<h2>Which: ranking (held-out)</h2>" + _table(rows, ["effect", "shrink [95% CI]", "p adjusted (raw)", "significant",
-                                                                       "gap after", "parameters [95% CI]", "warnings"]))
+                                                                       "gap after", "median residual / noise floor",
+                                                                       "parameters [95% CI]", "warnings"]))
     if d.get("blackbox"):
         bb = d["blackbox"]
         parts.append(f"<p>black box ({e(bb['config']['model'])}, {bb['config']['hidden']} hidden): shrink "
