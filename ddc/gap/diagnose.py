@@ -878,6 +878,7 @@ def _whitened(st: dict, tol: float = 0.02) -> dict:
     ok = np.isfinite(sc) & (sc > 0)
     if "lo" in st and "hi" in st:
         lo, hi = np.asarray(st["lo"], float), np.asarray(st["hi"], float)
+        neu = np.clip(neu, lo, hi)  # a saturation's neutral +inf (BIG_FORCE) is "at the top of its box"
         w = np.maximum(hi - lo, 1e-300)
         for v in (slow, fast):
             pos = (v - lo) / w

@@ -142,3 +142,12 @@ def test_drift_ignores_parameters_at_a_box_edge():
     # the carrying parameter moving is still seen
     st2 = dict(st, slow=[-0.05, -0.10], fast=[0.05, -0.05])
     assert drifts(st2, DiagnoseConfig())
+
+
+def test_saturation_drift_is_measured_from_the_top_of_its_box():
+    # a saturation's neutral is +inf (stored as a huge finite force): deviations are taken from the
+    # box's top, else any two limits would look alike next to 1e10
+    st = _record([4.0], [7.0], [0.1], [0.1], neutral=[1e10])
+    st["lo"], st["hi"] = [1.0], [10.0]
+    w = _whitened(st)
+    assert w["rel"] == pytest.approx(3.0 / 4.5) and drifts(st, DiagnoseConfig())
