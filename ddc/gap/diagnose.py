@@ -872,7 +872,8 @@ def _whitened(st: dict, tol: float = 0.02) -> dict:
     slow, fast = np.asarray(st["slow"], float), np.asarray(st["fast"], float)
     neu = np.asarray(st.get("neutral", np.zeros_like(slow)), float)
     if "sd_slow" in st:
-        sc = np.hypot(np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
+        with np.errstate(over="ignore"):  # sds of parameters without effect are stored as float max
+            sc = np.hypot(np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
     else:  # records written before the sds were stored: z = |slow - fast| / s
         sc = np.abs(slow - fast) / np.maximum(np.asarray(st["z"], float), 1e-300)
     ok = np.isfinite(sc) & (sc > 0)
