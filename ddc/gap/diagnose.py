@@ -762,6 +762,10 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     """
     box = box or {}
     for r in singles + pairs:
+        # a candidate whose held-out simulation diverged has a NaN gap (written as null): it ranks last
+        for k in ("shrink", "score"):
+            if r.get(k) is None or not math.isfinite(r[k]):
+                r[k] = -math.inf
         r["residual_ratio"] = residual_ratio(r["_e"], floor)
         r["at_far_bound"] = far_bound(r, box, cfg.bound_tol)
     by_name = {r["effect"]: r for r in singles}
@@ -769,7 +773,14 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     # (is the gap explainable at all) and is tested on its own: its large per-window swings would
     # otherwise dominate the family's null maximum (spot-0-019: ground friction improved all 16
     # held-out windows, raw p = 2^-16, adjusted 0.023 with the black box in the family)
-    fam = [r for r in singles + pairs if r["effect"] != "external_disturbance"]
+    # a candidate whose held-out simulation diverged (non-finite window errors) leaves the family:
+    # its guarded log ratios (-log 1e6 per window) would dominate the max-T null and inflate every
+    # other candidate's adjusted p (spot-0-010: raw 2^-15, adjusted 0.18 with one diverged pair)
+    diverged = [r for r in singles + pairs if r["effect"] != "external_disturbance"
+                and not np.all(np.isfinite(np.asarray(r["_e"], float)))]
+    for r in diverged:
+        r["p_value"], r["p_adjusted"], r["diverged"] = 1.0, 1.0, True
+    fam = [r for r in singles + pairs if r["effect"] != "external_disturbance" and not r.get("diverged")]
     if fam:
         p_raw, p_adj = maxt_pvalues(e0, np.stack([r["_e"] for r in fam]), seed=cfg.seed)
     else:

@@ -151,3 +151,11 @@ def test_saturation_drift_is_measured_from_the_top_of_its_box():
     st["lo"], st["hi"] = [1.0], [10.0]
     w = _whitened(st)
     assert w["rel"] == pytest.approx(3.0 / 4.5) and drifts(st, DiagnoseConfig())
+
+
+def test_a_diverged_candidate_ranks_last_and_is_not_significant():
+    good = entry("armature", np.full(N, 1.0))
+    bad = entry("joint_viscous_damping", np.full(N, np.nan))
+    bad["shrink"] = bad["score"] = None  # how a NaN gap comes back from diagnosis.json
+    dec = run([bad, good])
+    assert dec["best_effect"] == "armature" and dec["ranked"][-1] is bad and not bad["significant"]
