@@ -590,7 +590,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     timing["blackbox_s"] = time.time() - t
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
-    box = {n: (float(a), float(b), float(c)) for n, a, b, c in zip(lay.names, lay.lo, lay.hi, lay.neutral)}
+    box = prior_box(lay)
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box)
     t = time.time()
     b0 = dec["best"]
@@ -709,6 +709,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     return diag
 
 
+def prior_box(lay) -> dict:
+    """``{parameter name: (lo, hi, neutral)}`` of a layout, the form :func:`decide` reads."""
+    return {n: (float(a), float(b), float(c)) for n, a, b, c in zip(lay.names, lay.lo, lay.hi, lay.neutral)}
+
+
 def residual_ratio(e_after, floor: float) -> float:
     """Adequacy statistic: median held-out window error after a candidate over the noise floor.
 
@@ -738,7 +743,7 @@ def far_bound(r: dict, box: dict, tol: float) -> list:
         if not w > 0:
             continue
         pos = (v - lo) / w
-        pos_n = min(max((neu - lo) / w, 0.0), 1.0) if math.isfinite(neu) else (1.0 if neu > 0 else 0.0)
+        pos_n = min(max((neu - lo) / w, 0.0), 1.0)  # a neutral at ±inf (saturation) clips to its edge
         for b in (0.0, 1.0):
             if abs(b - pos_n) > 0.1 and abs(pos - b) <= tol:
                 out.append(n)
@@ -805,7 +810,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         # a pair must add to its better member: more shrink, or (where that member already removes
         # most of the gap but not down to the noise) a much smaller typical residual
         mb = by_name.get(r.get("_better"))
-        res_gain = (1 - np.median(r["_e"]) / max(float(np.median(mb["_e"])), 1e-300)) if mb is not None else 0.0
+        res_gain = (1 - r["residual_ratio"] / max(mb["residual_ratio"], 1e-300)) if mb is not None else 0.0
         r["residual_gain_vs_best_member"] = float(res_gain)
         r["significant"] = bool(significant(r) and r["p_value_vs_best_member"] < cfg.alpha / n_pairs and
                                 (r["shrink"] - r["_better_shrink"] >= cfg.min_pair_gain
@@ -819,7 +824,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     best = max(cands, key=lambda r: r["score"], default=None)
     for r in singles:
         if r.get("stability"):
-            r["stability"]["drift"] = drifts(r["stability"], cfg)
+            r["stability"]["drift"] = drifts(r["stability"], cfg, box)
     bb_shrink = bb["shrink"] if bb else float("nan")
     if best is None and not (bb and bb["significant"]):
         if gap0 > cfg.unexplained_floor_ratio * floor:
@@ -841,9 +846,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                   f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.adequacy_ratio:g}) and "
                   f"its fit is stretched to the edge of its prior range ({', '.join(best['at_far_bound'])}): "
                   f"a look-alike of a law the library lacks")
-    elif best.get("stability") and drifts(best["stability"], cfg) and cfg.stability_decides:
+    elif best.get("stability") and best["stability"]["drift"] and cfg.stability_decides:
         best_effect = "unexplained"
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg)}: "
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg, box)}: "
                   f"the gap follows a law the library lacks")
     else:
         best_effect = best["effect"]
@@ -852,8 +857,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         if best["residual_ratio"] > cfg.adequacy_ratio:
             reason += (f"; partial: its typical held-out window error stays {best['residual_ratio']:.3g}x the noise "
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
-        if best.get("stability") and drifts(best["stability"], cfg):
-            reason += f"; caution: {_drift_text(best, cfg)} (possibly a look-alike of a law the library lacks)"
+        if best.get("stability") and best["stability"]["drift"]:
+            reason += f"; caution: {_drift_text(best, cfg, box)} (possibly a look-alike of a law the library lacks)"
     # ranking: significant candidates by score, then the others by score (so ranking[0] is
     # best_effect whenever an effect is named)
     ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
@@ -862,18 +867,21 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam)}
 
 
-def _drift_text(r: dict, cfg: DiagnoseConfig) -> str:
+def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
     st = r["stability"]
-    w = _whitened(st, cfg.bound_tol)
+    w = _whitened(st, box, cfg.bound_tol)
     j = int(w["dominant"])
     return (f"its fit differs between the slow and the fast half of the data (chi2 p = {w['p']:.2g}, "
             f"difference {w['rel']:.2f} of its size; most in {st['names'][j]}: {st['slow'][j]:.4g} vs "
             f"{st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
 
 
-def _whitened(st: dict, tol: float = 0.02) -> dict:
+def _whitened(st: dict, box: dict | None = None, tol: float = 0.02) -> dict:
     """Chi-square and relative norm of a :func:`_regime_stability` record (module docstring).
 
+    ``box``: parameter name -> ``(lo, hi, neutral)`` (as for :func:`decide`); deviations are taken
+    from the neutral value clipped into its box (a saturation's +inf is the top of its box). Without
+    a box for every parameter, neutral is 0 and no edge is known.
     Parameters that either half fitted within ``tol`` of a prior-box edge are left out: a
     Gauss–Newton sd at an active bound is one-sided and can be arbitrarily small (seed-2 cartpole:
     a slider sensor bias without effect went from −0.05 to +0.05, both edges, at "10⁴ sd").
@@ -881,16 +889,16 @@ def _whitened(st: dict, tol: float = 0.02) -> dict:
     from scipy import stats
 
     slow, fast = np.asarray(st["slow"], float), np.asarray(st["fast"], float)
-    neu = np.asarray(st.get("neutral", np.zeros_like(slow)), float)
+    neu = np.zeros_like(slow)
     if "sd_slow" in st:
         with np.errstate(over="ignore"):  # sds of parameters without effect are stored as float max
             sc = np.hypot(np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
     else:  # records written before the sds were stored: z = |slow - fast| / s
         sc = np.abs(slow - fast) / np.maximum(np.asarray(st["z"], float), 1e-300)
     ok = np.isfinite(sc) & (sc > 0)
-    if "lo" in st and "hi" in st:
-        lo, hi = np.asarray(st["lo"], float), np.asarray(st["hi"], float)
-        neu = np.clip(neu, lo, hi)  # a saturation's neutral +inf (BIG_FORCE) is "at the top of its box"
+    if box and all(n in box for n in st["names"]):
+        lo, hi, neu = (np.array([box[n][i] for n in st["names"]], float) for i in range(3))
+        neu = np.clip(neu, lo, hi)
         w = np.maximum(hi - lo, 1e-300)
         for v in (slow, fast):
             pos = (v - lo) / w
@@ -905,11 +913,12 @@ def _whitened(st: dict, tol: float = 0.02) -> dict:
             "dominant": int(np.flatnonzero(ok)[np.argmax(np.abs(d))])}
 
 
-def drifts(st: dict, cfg: DiagnoseConfig) -> bool:
-    """The regime-stability rule on a :func:`_regime_stability` record (module docstring)."""
+def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
+    """The regime-stability rule on a :func:`_regime_stability` record (module docstring;
+    ``box`` as for :func:`decide`)."""
     if not cfg.stability_alpha > 0:
         return False
-    w = _whitened(st, cfg.bound_tol)
+    w = _whitened(st, box, cfg.bound_tol)
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
@@ -940,8 +949,6 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict
     diff = np.abs(th[0] - th[1])
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()
-    out["neutral"] = lay.neutral[idx].tolist()
-    out["lo"], out["hi"] = lay.lo[idx].tolist(), lay.hi[idx].tolist()
     out["sd_slow"], out["sd_fast"] = sd[0].tolist(), sd[1].tolist()
     out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
     out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
@@ -973,11 +980,6 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
            for n, (lo, hi) in (data.get("priors") or {}).items()}
     for r in fitted:
         r["_e"] = np.asarray(z[f"e_after:{r['effect']}"], float)
-        st = r.get("stability")
-        if st and "neutral" not in st:  # written before the record kept these
-            st["neutral"] = [box[n][2] if n in box else 0.0 for n in st["names"]]
-        if st and "lo" not in st and all(n in box for n in st["names"]):
-            st["lo"], st["hi"] = [box[n][0] for n in st["names"]], [box[n][1] for n in st["names"]]
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:

@@ -91,12 +91,11 @@ def test_pair_wins_by_cutting_the_residual_of_its_better_member():
     assert not pair["significant"] and dec["best_effect"] == "armature"
 
 
-def _record(slow, fast, sd_slow, sd_fast, neutral=None):
+def _record(slow, fast, sd_slow, sd_fast):
     slow, fast = np.asarray(slow, float), np.asarray(fast, float)
     z = np.abs(slow - fast) / np.hypot(sd_slow, sd_fast)
     return {"names": [f"p{i}" for i in range(len(slow))], "slow": slow.tolist(), "fast": fast.tolist(),
-            "sd_slow": list(sd_slow), "sd_fast": list(sd_fast), "z": z.tolist(), "rel": [0.0] * len(slow),
-            "neutral": list(neutral if neutral is not None else np.zeros(len(slow)))}
+            "sd_slow": list(sd_slow), "sd_fast": list(sd_fast), "z": z.tolist(), "rel": [0.0] * len(slow)}
 
 
 def test_drift_is_judged_on_the_whitened_norm():
@@ -115,8 +114,9 @@ def test_drift_is_judged_on_the_whitened_norm():
     # a big relative change that the data cannot resolve is no drift
     assert not drifts(_record([1.0], [2.0], [2.0], [2.0]), cfg)
     # deviations are taken from neutral (a gain of 1 is "no effect")
-    g = _record([1.5], [1.6], [0.01], [0.01], neutral=[1.0])
-    assert _whitened(g)["rel"] == pytest.approx(0.1 / 0.55) and not drifts(g, cfg)
+    g = _record([1.5], [1.6], [0.01], [0.01])
+    gbox = {"p0": (0.0, 10.0, 1.0)}
+    assert _whitened(g, gbox)["rel"] == pytest.approx(0.1 / 0.55) and not drifts(g, cfg, gbox)
     # records written before the sds were stored fall back on z = |slow - fast| / s
     old = {k: v for k, v in drift.items() if k not in ("sd_slow", "sd_fast")}
     assert _whitened(old)["chi2"] == pytest.approx(32.0)
@@ -136,21 +136,21 @@ def test_drift_ignores_parameters_at_a_box_edge():
     # parameter agrees. Without the edge rule this is a 10^4-sd "drift".
     st = _record([-0.05, -0.0752], [0.05, -0.0753], [1e-5, 0.0013], [2e-6, 0.0019])
     assert drifts(st, DiagnoseConfig())  # no box known: the edge parameter decides
-    st["lo"], st["hi"] = [-0.05, -0.2], [0.05, 0.2]
-    w = _whitened(st)
-    assert w["dof"] == 1 and w["chi2"] < 1 and not drifts(st, DiagnoseConfig())
+    box = {"p0": (-0.05, 0.05, 0.0), "p1": (-0.2, 0.2, 0.0)}
+    w = _whitened(st, box)
+    assert w["dof"] == 1 and w["chi2"] < 1 and not drifts(st, DiagnoseConfig(), box)
     # the carrying parameter moving is still seen
     st2 = dict(st, slow=[-0.05, -0.10], fast=[0.05, -0.05])
-    assert drifts(st2, DiagnoseConfig())
+    assert drifts(st2, DiagnoseConfig(), box)
 
 
 def test_saturation_drift_is_measured_from_the_top_of_its_box():
     # a saturation's neutral is +inf (stored as a huge finite force): deviations are taken from the
     # box's top, else any two limits would look alike next to 1e10
-    st = _record([4.0], [7.0], [0.1], [0.1], neutral=[1e10])
-    st["lo"], st["hi"] = [1.0], [10.0]
-    w = _whitened(st)
-    assert w["rel"] == pytest.approx(3.0 / 4.5) and drifts(st, DiagnoseConfig())
+    st = _record([4.0], [7.0], [0.1], [0.1])
+    box = {"p0": (1.0, 10.0, 1e10)}
+    w = _whitened(st, box)
+    assert w["rel"] == pytest.approx(3.0 / 4.5) and drifts(st, DiagnoseConfig(), box)
 
 
 def test_a_diverged_candidate_ranks_last_and_is_not_significant():

@@ -174,7 +174,7 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     """Viscous damping fitted to viscous data is the same on slow and fast windows; fitted to
     quadratic drag (τ = −c v|v|, not in the library) it needs a larger coefficient at speed."""
     from ddc.gap import plant as P
-    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts
+    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts, prior_box
 
     m = mujoco.MjModel.from_xml_path(PEND)
     T = int(DUR / DT)
@@ -186,7 +186,7 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     x0n = (ds.out_qpos, ds.noise[:1], ds.out_qvel, ds.noise[1:])
     st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
     assert st["n_windows"] == [16, 16]
-    assert drifts(st, DiagnoseConfig()) == drift, st
+    assert drifts(st, DiagnoseConfig(), prior_box(lay)) == drift, st
     if drift:
         assert st["fast"][0] > st["slow"][0]  # drag grows faster than linearly with speed
     assert not drifts(st, DiagnoseConfig(stability_alpha=0.0))  # the switch
