@@ -4,7 +4,8 @@
 # core (xargs slots pinned with taskset, so XLA does not oversubscribe the cores). Resumable: a case
 # with a prediction is skipped by benchmarks.gap_benchmark itself.
 # Usage: GAP_SYSTEMS=pendulum,cartpole,arm GAP_SEEDS="0 1 2" GAP_PROCS=15 bash scripts/gap_cases.sh ROOT
-#   GAP_ONLY=id,id,... restricts the cases (all of the seeds' otherwise); GAP_CPP cores per process (1).
+#   GAP_ONLY=id,id,... restricts the cases and gives their priority order (all of the seeds' cases, sorted,
+#   otherwise; an id no seed has is an error); GAP_CPP cores per process (1).
 #   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
 set -u
 ROOT=${1:?output root}
@@ -19,16 +20,21 @@ for s in $SEEDS; do
     > "$ROOT/gen$s.log" 2>&1 || { echo "generation of seed $s failed"; tail -n 5 "$ROOT/gen$s.log"; exit 1; }
 done
 # one job per (seed, case), round-robin over seeds so that every seed advances together
-GAP_ONLY=${GAP_ONLY:-} python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF'
+GAP_ONLY=${GAP_ONLY:-} python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF' || exit 1
 import json, os, sys
 root, seeds = sys.argv[1], sys.argv[2:]
-only = set(filter(None, os.environ["GAP_ONLY"].split(",")))
-ids = {s: sorted(i for i in json.load(open(f"{root}/seed{s}/labels.json")) if not only or i in only) for s in seeds}
+only = list(filter(None, os.environ["GAP_ONLY"].split(",")))
+labels = {s: set(json.load(open(f"{root}/seed{s}/labels.json"))) for s in seeds}
+unknown = [i for i in only if not any(i in v for v in labels.values())]
+if unknown:
+    sys.exit(f"GAP_ONLY names cases no seed has: {unknown}")
+ids = {s: [i for i in only if i in v] if only else sorted(v) for s, v in labels.items()}
 for i in range(max(len(v) for v in ids.values())):
     for s in seeds:
         if i < len(ids[s]):
             print(s, ids[s][i])
 EOF
+[ -s "$ROOT/jobs.txt" ] || { echo "no jobs"; exit 1; }
 echo "$(wc -l < "$ROOT/jobs.txt") jobs on $PROCS processes"
 xargs -P "$PROCS" -L 1 --process-slot-var=SLOT bash -c \
   'a=$(( (SLOT * '"$CPP"') % $(nproc) )); taskset -c $a-$(( a + '"$CPP"' - 1 )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
