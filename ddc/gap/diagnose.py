@@ -82,6 +82,21 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   noise floors; every correctly named single of seeds 0 and 1 left at most 1.6). An inadequate
   answer inside its range is still named, with a "partial" caution: on hardware logs the floor
   is never reached, and an effect fitted well inside its range is a part of the answer.
+* Localized evidence (only when no candidate passes the family test): a sign-flip test over
+  ``n`` held-out windows cannot give :math:`p < 2^{-k}` when the gap lives in ``k`` of them
+  (a saturation reached a few times, a car's drift events), whatever happens there. Such a gap
+  is still held-out evidence when it is gross: the nominal model leaves at least
+  ``localized_min_windows`` (2) held-out windows above ``localized_ratio`` (10) noise floors —
+  beyond any window of the benchmark's gap-free cases, which stay below 7 — and a single
+  candidate brings *every* held-out window below ``localized_ratio`` floors (it explains the
+  gross windows and breaks none of the others), with the usual ``min_shrink`` and noise-floor gain and
+  an unadjusted sign-flip p below ``localized_alpha`` (0.05: it improves the windows more than it
+  worsens them). It must be the only candidate that does: when several explain the gross windows
+  (a failed backlash fit on seed-2 arm left armature, COM offset and gain all below 6 floors),
+  those windows do not tell them apart and nothing is named by this rule. The answer is marked
+  ``evidence: "localized"`` in the ranking and the reason; the adequacy and stability checks then
+  apply as to any answer. Pairs and
+  ``external_disturbance`` (its own F-test) do not enter.
 """
 from __future__ import annotations
 
@@ -131,6 +146,9 @@ class DiagnoseConfig:
       not explained the gap down to the noise; pairs are then tried, and if the answer's fit also
       sits within ``bound_tol`` (fraction of the prior box) of a box edge other than neutral it is
       a stretched look-alike and the answer is ``"unexplained"``.
+    localized_ratio, localized_min_windows, localized_alpha: the localized-evidence rule (module
+      docstring), applied only when no candidate passes the family test; ``localized_ratio = 0``
+      turns it off.
     stability_alpha, stability_rel, stability_decides: the regime-stability check (module
       docstring): the refits run when ``stability_alpha > 0``; a drift turns the answer into
       ``"unexplained"`` with ``stability_decides=True`` (default) and is only a caution otherwise.
@@ -159,6 +177,9 @@ class DiagnoseConfig:
     adequacy_ratio: float = 5.0
     bound_tol: float = 0.02
     min_pair_residual_gain: float = 0.5
+    localized_ratio: float = 10.0
+    localized_min_windows: int = 2
+    localized_alpha: float = 0.05
     stability_alpha: float = 0.05
     stability_rel: float = 0.3
     stability_decides: bool = True
@@ -631,34 +652,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                "metric": "mean over held-out windows of the mean squared error normalized per dimension by the "
                          "signal std (open loop from the logged window start)"}
 
-    decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests, "rules": {
-                    "significant": f"one-sided sign-flip test of the summed log held-out window-error ratio, "
-                                   f"step-down max-T adjusted over the {n_fam} physical candidates (singles, pairs); "
-                                   f"the black box by its own sign-flip test; "
-                                   f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni) "
-                                   f"and shrink >= {cfg.disturbance_min_shrink}; "
-                                   f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
-                    "score": f"shrink - {cfg.complexity_penalty} x n_params",
-                    "pairs": f"tried when best single shrink < {cfg.pair_threshold} or its residual_ratio > "
-                             f"{cfg.adequacy_ratio:g}; kept if significant, better "
-                             f"than the better member (sign-flip p < {cfg.alpha}/{n_pairs}) and by >= "
-                             f"{cfg.min_pair_gain} of shrink or {cfg.min_pair_residual_gain} of median residual",
-                    "unexplained": f"black box significant and best physical shrink < {cfg.unexplained_ratio} x "
-                                   f"black-box shrink; or nothing significant with gap > "
-                                   f"{cfg.unexplained_floor_ratio} x noise floor",
-                    "none": "nothing significant and gap below that",
-                    "adequacy": (f"residual_ratio = median held-out window error / noise floor; above "
-                                 f"{cfg.adequacy_ratio:g} the best single does not explain the gap down to the noise "
-                                 f"(pairs are tried; a pair may also win by cutting the median residual of its better "
-                                 f"member by >= {cfg.min_pair_residual_gain}); an answer above it whose fit lies within "
-                                 f"{cfg.bound_tol} of a prior-box edge other than neutral is 'unexplained' "
-                                 f"(a stretched look-alike), otherwise a 'partial' caution"),
-                    "stability": (f"the named single effect refitted on the slow and the fast half of the training "
-                                  f"windows; in sd-whitened coordinates a difference with chi2 p < "
-                                  f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
-                                  f"deviation from neutral is a drift: "
-                                  f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
-                                  if cfg.stability_alpha > 0 else "off")}}
+    decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
+                "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -709,6 +704,42 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     return diag
 
 
+def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: int) -> dict:
+    """The decision rules in words, as ``diagnosis.json["decision"]["rules"]`` records them."""
+    return {
+        "significant": f"one-sided sign-flip test of the summed log held-out window-error ratio, "
+                       f"step-down max-T adjusted over the {n_family} physical candidates (singles, pairs); "
+                       f"the black box by its own sign-flip test; "
+                       f"p_adjusted < {cfg.alpha}; external_disturbance: F-test x {n_tests} (Bonferroni) "
+                       f"and shrink >= {cfg.disturbance_min_shrink}; "
+                       f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
+        "score": f"shrink - {cfg.complexity_penalty} x n_params",
+        "pairs": f"tried when best single shrink < {cfg.pair_threshold} or its residual_ratio > "
+                 f"{cfg.adequacy_ratio:g}; kept if significant, better "
+                 f"than the better member (sign-flip p < {cfg.alpha}/{n_pairs}) and by >= "
+                 f"{cfg.min_pair_gain} of shrink or {cfg.min_pair_residual_gain} of median residual",
+        "unexplained": f"black box significant and best physical shrink < {cfg.unexplained_ratio} x "
+                       f"black-box shrink; or nothing significant with gap > "
+                       f"{cfg.unexplained_floor_ratio} x noise floor",
+        "none": "nothing significant and gap below that",
+        "localized": (f"only when nothing passes the family test: >= {cfg.localized_min_windows} "
+                      f"held-out windows above {cfg.localized_ratio:g} noise floors before, every "
+                      f"held-out window below it after, unadjusted p < {cfg.localized_alpha}, "
+                      f"shrink and gain as above, the only single that passes" if cfg.localized_ratio > 0 else "off"),
+        "adequacy": (f"residual_ratio = median held-out window error / noise floor; above "
+                     f"{cfg.adequacy_ratio:g} the best single does not explain the gap down to the noise "
+                     f"(pairs are tried; a pair may also win by cutting the median residual of its better "
+                     f"member by >= {cfg.min_pair_residual_gain}); an answer above it whose fit lies within "
+                     f"{cfg.bound_tol} of a prior-box edge other than neutral is 'unexplained' "
+                     f"(a stretched look-alike), otherwise a 'partial' caution"),
+        "stability": (f"the named single effect refitted on the slow and the fast half of the training "
+                      f"windows; in sd-whitened coordinates a difference with chi2 p < "
+                      f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
+                      f"deviation from neutral is a drift: "
+                      f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
+                      if cfg.stability_alpha > 0 else "off")}
+
+
 def prior_box(lay) -> dict:
     """``{parameter name: (lo, hi, neutral)}`` of a layout, the form :func:`decide` reads."""
     return {n: (float(a), float(b), float(c)) for n, a, b, c in zip(lay.names, lay.lo, lay.hi, lay.neutral)}
@@ -748,6 +779,42 @@ def far_bound(r: dict, box: dict, tol: float) -> list:
             if abs(b - pos_n) > 0.1 and abs(pos - b) <= tol:
                 out.append(n)
     return out
+
+
+def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[dict | None, list]:
+    """The localized-evidence rule (module docstring): the one single that brings every held-out
+    window below ``cfg.localized_ratio`` noise floors where the nominal model leaves at least
+    ``cfg.localized_min_windows`` above it.
+
+    Reads ``_e`` (``[n]`` held-out window errors), ``p_value``, ``shrink``, ``gap_before``,
+    ``gap_after`` of the entries. Returns ``(entry, passing)``: ``entry`` is ``None`` unless
+    exactly one candidate passes (several passing means the gross windows do not tell the effects
+    apart); ``passing`` names those that pass. Sets ``localized = {k, max_before, max_after}`` (in
+    noise floors) on the entry returned.
+    """
+    if not cfg.localized_ratio > 0:
+        return None, []
+    e0 = np.asarray(e0, float)
+    thr = cfg.localized_ratio * max(floor, 1e-300)
+    gross = e0 > thr
+    if int(gross.sum()) < cfg.localized_min_windows:
+        return None, []
+    ok = []
+    for r in singles:
+        e = np.asarray(r["_e"], float)
+        if (r["effect"] == "external_disturbance" or r.get("diverged") or e.shape != e0.shape
+                or not np.all(np.isfinite(e))):
+            continue
+        if (np.max(e) < thr and r["p_value"] < cfg.localized_alpha and r["shrink"] >= cfg.min_shrink
+                and (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor):
+            ok.append(r)
+    if len(ok) != 1:  # none, or several effects explain the gross windows: the windows do not single one out
+        return None, [r["effect"] for r in ok]
+    best = ok[0]
+    f = max(floor, 1e-300)
+    best["localized"] = {"k": int(gross.sum()), "max_before": float(e0.max() / f),
+                         "max_after": float(np.max(best["_e"]) / f)}
+    return best, [best["effect"]]
 
 
 def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig,
@@ -821,20 +888,30 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         bb["significant"] = significant(bb)
 
     cands = [r for r in singles + pairs if r["significant"]]
+    for r in cands:
+        r["evidence"] = "family"
+    loc, loc_all = None, []
+    if not cands:
+        loc, loc_all = localized_evidence(e0, singles, floor, cfg)
+        if loc is not None:
+            loc["significant"], loc["evidence"] = True, "localized"
+            cands = [loc]
     best = max(cands, key=lambda r: r["score"], default=None)
     for r in singles:
         if r.get("stability"):
             r["stability"]["drift"] = drifts(r["stability"], cfg, box)
     bb_shrink = bb["shrink"] if bb else float("nan")
+    loc_note = (f"; {', '.join(loc_all)} each explain the held-out windows above {cfg.localized_ratio:g}x the noise "
+                f"floor, so those windows do not single one out" if len(loc_all) > 1 else "")
     if best is None and not (bb and bb["significant"]):
         if gap0 > cfg.unexplained_floor_ratio * floor:
             best_effect = "unexplained"
             reason = (f"no candidate reduces the held-out gap significantly, yet the gap ({gap0:.3g}) is "
-                      f"{gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
+                      f"{gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})" + loc_note)
         else:
             best_effect = "none"
             reason = (f"no candidate (nor the black box) reduces the held-out gap significantly; the gap "
-                      f"({gap0:.3g}) is {gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})")
+                      f"({gap0:.3g}) is {gap0 / max(floor, 1e-300):.3g}x the noise floor ({floor:.3g})" + loc_note)
     elif bb and bb["significant"] and (best is None or best["shrink"] < cfg.unexplained_ratio * bb_shrink):
         best_effect = "unexplained"
         reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
@@ -852,8 +929,17 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                   f"the gap follows a law the library lacks")
     else:
         best_effect = best["effect"]
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
-                  f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
+        if best is loc:
+            reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} on localized evidence: "
+                      f"the nominal model leaves {loc['localized']['k']} held-out windows above "
+                      f"{cfg.localized_ratio:g}x the noise floor (up to {loc['localized']['max_before']:.3g}x), "
+                      f"{best['effect']} leaves every held-out window below it (at most "
+                      f"{loc['localized']['max_after']:.3g}x; unadjusted p = {best['p_value']:.2g}, score "
+                      f"{best['score']:.3f}); the family test cannot reach significance on so few windows "
+                      f"(adjusted p = {best['p_adjusted']:.2g})")
+        else:
+            reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
+                      f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
         if best["residual_ratio"] > cfg.adequacy_ratio:
             reason += (f"; partial: its typical held-out window error stays {best['residual_ratio']:.3g}x the noise "
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
@@ -998,7 +1084,8 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["best_effect"] = dec["best_effect"]
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
-                            alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True)
+                            alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True,
+                            rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None
     return _clean(data)

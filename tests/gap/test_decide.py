@@ -159,3 +159,79 @@ def test_a_diverged_candidate_ranks_last_and_is_not_significant():
     bad["shrink"] = bad["score"] = None  # how a NaN gap comes back from diagnosis.json
     dec = run([bad, good])
     assert dec["best_effect"] == "armature" and dec["ranked"][-1] is bad and not bad["significant"]
+
+
+def _few_window_case(k=5, gross=200.0):
+    """Nominal errors at the noise floor except ``k`` gross windows (a saturation reached k times)."""
+    e0 = np.ones(N)
+    e0[[2, 7, 11, 15, 18][:k]] = gross
+    return e0
+
+
+def _entry_vs(e0, effect, e_after):
+    r = entry(effect, e_after)
+    gap0, gap1 = float(e0.mean()), float(np.mean(e_after))
+    r.update(gap_before=gap0, gap_after=gap1, shrink=1 - gap1 / gap0, score=1 - gap1 / gap0 - 0.005)
+    return r
+
+
+def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
+    e0 = _few_window_case()
+    fix = e0.copy()
+    fix[e0 > 1] = 1.5  # explains every gross window down to the noise, leaves the rest alone
+    half = e0.copy()
+    half[e0 > 1] = 100.0  # removes half of each: 50 % shrink, but still gross
+    cands = lambda: [_entry_vs(e0, "actuator_saturation", fix), _entry_vs(e0, "armature", half)]  # noqa: E731
+
+    def go(cfg=DiagnoseConfig(), c=None):
+        c = c or cands()
+        return decide(c, [], None, e0, None, FLOOR, float(e0.mean()), cfg, BOX), c
+
+    dec, c = go()
+    # 5 informative windows: the sign-flip p cannot go below 2^-5, so nothing passes alpha = 0.01
+    assert c[0]["p_adjusted"] >= 2.0 ** -5 > DiagnoseConfig().alpha
+    assert dec["best_effect"] == "actuator_saturation" and c[0]["evidence"] == "localized"
+    assert "localized evidence" in dec["reason"] and c[0]["localized"]["k"] == 5
+    assert dec["ranked"][0] is c[0] and not c[1]["significant"]
+    # the switch: the gap (50 floors) is then unexplained
+    assert go(DiagnoseConfig(localized_ratio=0.0))[0]["best_effect"] == "unexplained"
+    # a candidate that fixes the gross windows but breaks a quiet one is not accepted
+    broken = fix.copy()
+    broken[0] = 15.0
+    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", broken), _entry_vs(e0, "armature", half)])
+    assert dec["best_effect"] == "unexplained" and "evidence" not in c[0]
+    # two effects that both explain the gross windows: those windows do not single one out
+    fix2 = np.where(e0 > 1, 2.5, 1.0)
+    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", fix), _entry_vs(e0, "armature", fix2)])
+    assert dec["best_effect"] == "unexplained" and "do not single one out" in dec["reason"]
+    assert not any("evidence" in r for r in c)
+    # one that fixes them but triples the error of every quiet window (still below 10 floors)
+    # improves less than it worsens: its unadjusted p fails localized_alpha
+    worse = np.where(e0 > 1, 1.5, 3.0)
+    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", worse), _entry_vs(e0, "armature", half)])
+    assert c[0]["p_value"] > DiagnoseConfig().localized_alpha
+    assert dec["best_effect"] == "unexplained" and "evidence" not in c[0]
+    # one gross window (one event, a push say) is too little to name anything by this rule: a
+    # candidate that fixes it and improves every quiet window a little (raw p = 2^-20), whose
+    # family-adjusted p a wild competitor (+-5 in log ratio per window) keeps above alpha
+    e1 = _few_window_case(k=1)
+    f1 = 0.9 * e1
+    f1[e1 > 1] = 1.5
+    wild = e1 * np.exp(5.0 * (-1.0) ** np.arange(N))
+
+    def one(cfg):
+        c = [_entry_vs(e1, "actuator_saturation", f1), _entry_vs(e1, "armature", wild)]
+        return decide(c, [], None, e1, None, FLOOR, float(e1.mean()), cfg, BOX), c
+
+    dec, c = one(DiagnoseConfig())
+    assert c[0]["p_value"] < 0.05 and c[0]["p_adjusted"] > DiagnoseConfig().alpha
+    assert dec["best_effect"] == "none" and "evidence" not in c[0]
+    dec, c = one(DiagnoseConfig(localized_min_windows=1))
+    assert dec["best_effect"] == "actuator_saturation" and c[0]["evidence"] == "localized"
+
+
+def test_localized_evidence_never_overrides_the_family_test():
+    # a significant candidate (every window improved) wins by the family test as before
+    good = entry("armature", np.full(N, 1.0))
+    dec = run([good])
+    assert dec["best_effect"] == "armature" and good["evidence"] == "family" and "localized" not in good

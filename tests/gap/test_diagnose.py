@@ -181,8 +181,14 @@ def test_cli_writes_json_and_html(tmp_path):
     assert again["best_effect"] == data["best_effect"]
     assert [r["effect"] for r in again["ranking"]] == [r["effect"] for r in data["ranking"]]
     assert [r.get("p_adjusted") for r in again["ranking"]] == [r.get("p_adjusted") for r in data["ranking"]]
-    strict = redecide(out, alpha=1e-9)  # below 2^-n for any held-out count here: nothing can pass
+    # alpha below 2^-n for any held-out count here: nothing can pass the family test
+    strict = redecide(out, alpha=1e-9, localized_ratio=0.0)
     assert strict["best_effect"] in ("none", "unexplained") and not any(r.get("significant") for r in strict["ranking"])
+    # the localized-evidence fallback then names the effect that brings every held-out window
+    # within 10 noise floors (the nominal leaves thousands), and says so
+    loc = redecide(out, alpha=1e-9)
+    assert loc["best_effect"] == "joint_viscous_damping" and loc["ranking"][0]["evidence"] == "localized"
+    assert "localized evidence" in loc["decision"]["reason"] and "localized" in loc["decision"]["rules"]
     # the named effect carries its regime-stability refits (stable here), and the rule reads them back
     st = data["ranking"][0]["stability"]
     assert st["split"] == "speed" and len(st["slow"]) == len(st["fast"]) == data["ranking"][0]["n_params"]
