@@ -636,6 +636,7 @@ class Prediction:
     error: str | None = None
     raw_summary: dict = field(default_factory=dict)
     best: str | None = None  # the chosen explanation ("a" or "a+b"); default: ranking[0]
+    alternatives: list = field(default_factory=list)  # what the held-out windows cannot tell from ``best``
 
     @property
     def label(self) -> str:
@@ -734,6 +735,8 @@ def to_prediction(result) -> Prediction:
                "timing": _get(result, "timing")}
     pred = Prediction(ranking, verdict, fitted, shrink, raw_summary=_jsonable_small(summary))
     pred.best = None if verdict != "explained" else str(best if best is not None else ranking[0])
+    alts = dec.get("alternatives") if isinstance(dec, Mapping) else None
+    pred.alternatives = [str(a["effect"]) for a in (alts or []) if isinstance(a, Mapping) and "effect" in a]
     return pred
 
 
@@ -813,7 +816,7 @@ def score(labels: Mapping[str, Mapping], preds: Mapping[str, Prediction]) -> dic
     detect = detectability(labels)
     det_top1 = []
     case_rows = []
-    alias_top1 = []
+    alias_top1, alt_top1 = [], []
     for cid, lab in labels.items():
         p = preds.get(cid)
         if p is None:
@@ -841,6 +844,7 @@ def score(labels: Mapping[str, Mapping], preds: Mapping[str, Prediction]) -> dic
             if detect.get(cid, 0.0) >= DETECTABLE:
                 det_top1.append(ok1)
             alias_top1.append(ok1 or alias_ok(lab["system"], lab["effects"][0], p))
+            alt_top1.append(ok1 or (p.verdict == "explained" and true in p.alternatives))
             per_effect[true]["n"] += 1
             per_effect[true]["top1"] += int(ok1)
             per_effect[true]["top2"] += int(ok2)
@@ -887,6 +891,7 @@ def score(labels: Mapping[str, Mapping], preds: Mapping[str, Prediction]) -> dic
         "single": {"n": len(single_top1), "top1": frac(single_top1), "top2": frac(single_top2),
                    "n_detectable": len(det_top1), "top1_detectable": frac(det_top1),
                    "top1_alias_aware": frac(alias_top1),
+                   "top1_or_alternative": frac(alt_top1),
                    "detectable_rule": f"nominal window error >= {DETECTABLE} x the median of the system's none cases "
                                       "in at least one coordinate (labels' nominal_gap)"},
         "detectability": detect,
@@ -1006,6 +1011,8 @@ def markdown(res: Mapping, meta: Mapping) -> str:
          f"{f(s.get('top1_detectable'))} | |",
          f"| top-1 accuracy counting exact aliases (`ALIASES`, e.g. pendulum gain = bob mass) | "
          f"{f(s.get('top1_alias_aware'))} | |",
+         f"| top-1, or named among the answer's `alternatives` (candidates the held-out windows cannot tell "
+         f"from it) | {f(s.get('top1_or_alternative'))} | |",
          f"| median held-out shrink of the chosen explanation (0 if none/unexplained; n={sh['n']}) | {f(sh['median_top1_single'])} | >= 80 % |",
          f"| median held-out shrink of the true effect's own fit | {f(sh['median_true_effect_single'])} | |",
          f"| false attribution on none (n={fa['none']['n']}) | {f(fa['none']['rate'])} | <= 10 % |",

@@ -82,6 +82,11 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   noise floors; every correctly named single of seeds 0 and 1 left at most 1.6). An inadequate
   answer inside its range is still named, with a "partial" caution: on hardware logs the floor
   is never reached, and an effect fitted well inside its range is a part of the answer.
+* Alternatives: a named answer lists the candidates of its kind (singles or pairs) with at least
+  ``min_shrink`` that it does not beat on the held-out windows (one-sided sign-flip p of its
+  window errors against theirs ≥ ``alternative_alpha``, 0.05), in ``decision["alternatives"]`` and
+  the reason: exact aliases (a pendulum's motor gain and bob mass, a cart's slider armature and
+  mass) and near-aliases on the logs at hand. The answer stays the best-scoring one.
 * Localized evidence (only when no candidate passes the family test): a sign-flip test over
   ``n`` held-out windows cannot give :math:`p < 2^{-k}` when the gap lives in ``k`` of them
   (a saturation reached a few times, a car's drift events), whatever happens there. Such a gap
@@ -149,6 +154,9 @@ class DiagnoseConfig:
     localized_ratio, localized_min_windows, localized_alpha: the localized-evidence rule (module
       docstring), applied only when no candidate passes the family test; ``localized_ratio = 0``
       turns it off.
+    alternative_alpha: a named answer lists the other candidates (of its kind: singles or pairs)
+      it does not beat on the held-out windows at this level (one-sided sign-flip test of the
+      answer's window errors against theirs): ``decision["alternatives"]``, and a note in the reason.
     stability_alpha, stability_rel, stability_decides: the regime-stability check (module
       docstring): the refits run when ``stability_alpha > 0``; a drift turns the answer into
       ``"unexplained"`` with ``stability_decides=True`` (default) and is only a caution otherwise.
@@ -180,6 +188,7 @@ class DiagnoseConfig:
     localized_ratio: float = 10.0
     localized_min_windows: int = 2
     localized_alpha: float = 0.05
+    alternative_alpha: float = 0.05
     stability_alpha: float = 0.05
     stability_rel: float = 0.3
     stability_decides: bool = True
@@ -653,7 +662,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                          "signal std (open loop from the logged window start)"}
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
-                "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
+                "alternatives": dec["alternatives"], "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -722,6 +731,8 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                        f"black-box shrink; or nothing significant with gap > "
                        f"{cfg.unexplained_floor_ratio} x noise floor",
         "none": "nothing significant and gap below that",
+        "alternatives": (f"a named answer lists the candidates of its kind with shrink >= {cfg.min_shrink} that it "
+                         f"does not beat on the held-out windows (sign-flip p >= {cfg.alternative_alpha})"),
         "localized": (f"only when nothing passes the family test: >= {cfg.localized_min_windows} "
                       f"held-out windows above {cfg.localized_ratio:g} noise floors before, every "
                       f"held-out window below it after, unadjusted p < {cfg.localized_alpha}, "
@@ -945,12 +956,38 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
         if best.get("stability") and best["stability"]["drift"]:
             reason += f"; caution: {_drift_text(best, cfg, box)} (possibly a look-alike of a law the library lacks)"
+    alternatives = []
+    if best is not None and best_effect == best["effect"]:
+        alternatives = indistinguishable(best, singles if "+" not in best["effect"] else pairs, cfg)
+        if alternatives:
+            reason += ("; the held-out windows do not tell it apart from " +
+                       ", ".join(f"{a['effect']} ({a['shrink']:.1%}, p = {a['p_best_better']:.2g})" for a in alternatives))
     # ranking: significant candidates by score, then the others by score (so ranking[0] is
     # best_effect whenever an effect is named)
     ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
-            "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam)}
+            "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives}
+
+
+def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
+    """Candidates among ``others`` that the named ``best`` does not beat on the held-out windows:
+    shrink >= ``cfg.min_shrink`` and one-sided sign-flip p of "``best``'s window errors are
+    smaller than theirs" >= ``cfg.alternative_alpha``. Exact aliases (a pendulum's motor gain and
+    its bob mass) and near-aliases on the logs at hand (a pendulum's sensor bias and COM offset at
+    small angles) show up here; more varied logs may separate them.
+    Returns ``[{effect, shrink, p_best_better}]``, best shrink first.
+    """
+    out = []
+    for r in others:
+        e = np.asarray(r["_e"], float)
+        if (r is best or r.get("diverged") or e.shape != np.shape(best["_e"]) or not np.all(np.isfinite(e))
+                or not r["shrink"] >= cfg.min_shrink):
+            continue
+        p = signflip_pvalue(e, best["_e"], seed=cfg.seed)
+        if p >= cfg.alternative_alpha:
+            out.append({"effect": r["effect"], "shrink": float(r["shrink"]), "p_best_better": float(p)})
+    return sorted(out, key=lambda a: -a["shrink"])
 
 
 def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
@@ -1084,7 +1121,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["best_effect"] = dec["best_effect"]
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
-                            alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True,
+                            alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True, alternatives=dec["alternatives"],
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None

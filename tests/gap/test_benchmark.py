@@ -31,7 +31,8 @@ def test_scorer_on_hand_made_predictions():
                                                              "joint_coulomb_friction[other]": 3.0}},
                           shrink={"joint_coulomb_friction": 0.9}, wall_s=2.0),
         "b": B.Prediction(["joint_viscous_damping", "armature"], "explained",
-                          shrink={"joint_viscous_damping": 0.5, "armature": 0.7}, wall_s=3.0),  # top-2 only
+                          shrink={"joint_viscous_damping": 0.5, "armature": 0.7}, wall_s=3.0,
+                          alternatives=["armature"]),  # top-2 only; the windows could not tell the truth apart
         "c": B.Prediction(["actuator_delay"], "none", wall_s=1.0),  # said "no gap": wrong for top-1 and top-2
         # "d" missing: counted as missing, not scored
         "e": B.Prediction([], "none"),
@@ -46,6 +47,7 @@ def test_scorer_on_hand_made_predictions():
     assert r["single"]["n"] == 4
     assert r["single"]["top1"] == pytest.approx(1 / 4)
     assert r["single"]["top2"] == pytest.approx(3 / 4)
+    assert r["single"]["top1_or_alternative"] == pytest.approx(2 / 4)  # "b": truth among the alternatives
     assert r["false_attribution"]["none"]["rate"] == pytest.approx(0.5)
     assert r["false_attribution"]["not_in_library"]["rate"] == 0.0
     assert r["double"]["both_in_top2"] == 1.0 and r["double"]["one_top1"] == 1.0
@@ -193,6 +195,9 @@ def test_to_prediction_reads_the_diagnosis_json():
     pair = B.to_prediction(dict(raw, best_effect="armature+joint_viscous_damping"))
     assert pair.label == "pair" and pair.ranking[:2] == ["armature", "joint_viscous_damping"]
     assert B.to_prediction(dict(raw, best_effect="none")).label == "none"
+    alt = B.to_prediction(dict(raw, decision={"reason": "r", "alternatives": [
+        {"effect": "armature", "shrink": 0.8, "p_best_better": 0.4}]}))
+    assert alt.alternatives == ["armature"] and p.alternatives == []
     assert B.to_prediction(dict(raw, best_effect="unexplained")).chosen_shrink == 0.0
     eff = {"name": "com_offset", "body": "pole", "offset_norm": 0.05}
     assert B.fitted_primary(eff, {"com_offset[pole.x]": 0.03, "com_offset[pole.y]": 0.0, "com_offset[pole.z]": 0.04,

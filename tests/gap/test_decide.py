@@ -235,3 +235,18 @@ def test_localized_evidence_never_overrides_the_family_test():
     good = entry("armature", np.full(N, 1.0))
     dec = run([good])
     assert dec["best_effect"] == "armature" and good["evidence"] == "family" and "localized" not in good
+
+
+def test_alternatives_list_what_the_heldout_windows_cannot_separate():
+    rng = np.random.default_rng(0)
+    e_a = np.full(N, 1.0) * np.exp(0.05 * rng.standard_normal(N))
+    alias = entry("body_mass", e_a * np.exp(0.05 * rng.standard_normal(N)))  # the same fit, other noise
+    worse = entry("armature", np.full(N, 3.0))  # 99 % shrink too, but the answer beats it in every window
+    a = entry("actuator_gain", e_a)
+    a["score"] = max(alias["score"], worse["score"]) + 0.01  # the answer: the best score
+    dec = run([a, alias, worse])
+    assert dec["best_effect"] == "actuator_gain"
+    assert [x["effect"] for x in dec["alternatives"]] == ["body_mass"]
+    assert dec["alternatives"][0]["p_best_better"] >= 0.05 and "tell it apart from body_mass" in dec["reason"]
+    # nothing named, nothing listed
+    assert run([entry("armature", E0 * 0.999)])["alternatives"] == []
