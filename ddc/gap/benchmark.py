@@ -1123,8 +1123,14 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     specs = plan(systems, n_cases, seed)
     labels_path = out / "labels.json"
     labels = _load_json(labels_path, {})
+    seeds_there = sorted({v.get("seed") for v in labels.values() if v.get("seed") is not None} - {seed})
+    if seeds_there:  # cases of two seeds in one folder would be merged into one score
+        raise ValueError(f"{out} holds cases of seed {', '.join(map(str, seeds_there))}, not {seed}: "
+                         f"pass that --seed or another --out")
     todo = [s for s in specs if s.case_id not in labels or "generation_error" in labels[s.case_id]
             or not (out / "cases" / s.case_id / "log.npz").exists()]
+    if score_only or redecide:  # score what is there; never generate (or diagnose) new cases
+        todo = []
     t_gen = time.time()
     try:
         from tqdm import tqdm
@@ -1156,7 +1162,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     opts = dict(diagnose_options or {})
     pred_dir = out / "predictions"
     pred_dir.mkdir(exist_ok=True)
-    specs = [s for s in specs if "generation_error" not in labels[s.case_id]]
+    specs = [s for s in specs if s.case_id in labels and "generation_error" not in labels[s.case_id]]
     pending = [s for s in specs if not (pred_dir / f"{s.case_id}.json").exists()]
     if only:
         unknown = sorted(set(only) - {s.case_id for s in specs})
