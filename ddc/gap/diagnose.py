@@ -851,6 +851,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                 r[k] = -math.inf
         r["residual_ratio"] = residual_ratio(r["_e"], floor)
         r["at_far_bound"] = far_bound(r, box, cfg.bound_tol)
+        r.pop("evidence", None)  # set below for this decision only (a re-derived record may carry an old one)
+        r.pop("localized", None)
     by_name = {r["effect"]: r for r in singles}
     # physical candidates form one family (step-down max-T); the black box answers another question
     # (is the gap explainable at all) and is tested on its own: its large per-window swings would
