@@ -659,8 +659,8 @@ class Prediction:
 
     @classmethod
     def from_dict(cls, d):
-        return cls(**{k: d[k] for k in ("ranking", "verdict", "fitted", "shrink", "wall_s", "error", "raw_summary", "best")
-                      if k in d})
+        return cls(**{k: d[k] for k in ("ranking", "verdict", "fitted", "shrink", "wall_s", "error", "raw_summary", "best",
+                                        "alternatives") if k in d})
 
 
 def _get(obj, *names, default=None):

@@ -204,6 +204,7 @@ def test_to_prediction_reads_the_diagnosis_json():
     alt = B.to_prediction(dict(raw, decision={"reason": "r", "alternatives": [
         {"effect": "armature", "shrink": 0.8, "p_best_better": 0.4}]}))
     assert alt.alternatives == ["armature"] and p.alternatives == []
+    assert B.Prediction.from_dict(json.loads(json.dumps(alt.to_dict()))).alternatives == ["armature"]  # as written
     assert B.to_prediction(dict(raw, best_effect="unexplained")).chosen_shrink == 0.0
     eff = {"name": "com_offset", "body": "pole", "offset_norm": 0.05}
     assert B.fitted_primary(eff, {"com_offset[pole.x]": 0.03, "com_offset[pole.y]": 0.0, "com_offset[pole.z]": 0.04,
