@@ -15,3 +15,18 @@ def asset(*parts: str) -> Path:
     if not p.exists():
         raise FileNotFoundError(f"asset {'/'.join(parts)!r} not found under {ASSETS} (set DDC_ASSETS to override)")
     return p
+
+
+def git_commit() -> str | None:
+    """The checkout's git commit, ``"<short hash>[-dirty]"`` (results name the code that produced
+    them), or ``None`` outside a git checkout."""
+    import subprocess
+
+    if not (ROOT / ".git").exists():  # an installed copy: an enclosing repository would not be ddc's
+        return None
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=7"], cwd=ROOT,
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except Exception:  # no git
+        return None

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ddc._paths import git_commit
 from ddc.gap import realdata as R
 from ddc.gap.plant import _jsonable  # the package's JSON sanitizer; unknown objects -> str at dump
 
@@ -80,17 +81,6 @@ def _fitted(summary: dict, effect: str, target: str) -> float | None:
     return None
 
 
-def _commit() -> str | None:
-    """The checkout's git commit (results name the code that produced them), or None."""
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
-                              capture_output=True, text=True, timeout=10).stdout.strip() or None
-    except Exception:  # not a checkout, or no git
-        return None
-
-
 def _diagnose(name: str, model: Path, log_paths, out: Path, options: dict) -> dict:
     from ddc import gap
 
@@ -113,7 +103,7 @@ def _diagnose(name: str, model: Path, log_paths, out: Path, options: dict) -> di
 
         s = {"error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-2000:]}
     s["wall_s"] = time.perf_counter() - t0
-    s["commit"] = _commit()
+    s["commit"] = git_commit()
     s["model"] = str(model)
     s["logs"] = [str(p) for p in log_paths]
     print(f"[{name}] {json.dumps({k: s[k] for k in ('verdict', 'wall_s') if k in s})} "

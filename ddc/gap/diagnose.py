@@ -119,6 +119,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, build_layout
 from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue, window_errors
@@ -423,7 +424,7 @@ def _versions() -> dict:
     import ddc
     v = {"ddc": ddc.__version__, "jax": jax.__version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
          "python": sys.version.split()[0], "platform": platform.platform(), "machine": platform.machine(),
-         "jax_backend": jax.default_backend()}
+         "jax_backend": jax.default_backend(), "ddc_commit": git_commit()}
     return v
 
 

@@ -250,3 +250,4 @@ def test_alternatives_list_what_the_heldout_windows_cannot_separate():
     assert dec["alternatives"][0]["p_best_better"] >= 0.05 and "tell it apart from body_mass" in dec["reason"]
     # nothing named, nothing listed
     assert run([entry("armature", E0 * 0.999)])["alternatives"] == []
+
