@@ -92,7 +92,7 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   (a saturation reached a few times, a car's drift events), whatever happens there. Such a gap
   is still held-out evidence when it is gross: the nominal model leaves at least
   ``localized_min_windows`` (2) held-out windows above ``localized_ratio`` (10) noise floors —
-  beyond any window of the benchmark's gap-free cases, which stay below 7 — and a single
+  above every window of the benchmark's 39 gap-free cases (at most 8.3, pendulum-2-013) — and a single
   candidate brings *every* held-out window below ``localized_ratio`` floors (it explains the
   gross windows and breaks none of the others), with the usual ``min_shrink`` and noise-floor gain and
   an unadjusted sign-flip p below ``localized_alpha`` (0.05: it improves the windows more than it
