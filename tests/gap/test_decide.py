@@ -15,9 +15,9 @@ N = 20  # held-out windows: 2^-20 is far below any alpha, so a window-wise impro
 E0 = np.full(N, 400.0) * np.linspace(0.8, 1.2, N)  # nominal errors: 400 noise floors
 
 
-def entry(effect, e_after, params=None, sd=None, n_params=1):
+def entry(effect, e_after, params=None, sd=None, n_params=1, e0=E0):
     e_after = np.asarray(e_after, float)
-    gap0, gap1 = float(E0.mean()), float(e_after.mean())
+    gap0, gap1 = float(np.mean(e0)), float(e_after.mean())
     params = params if params is not None else {f"{effect}[j]": 0.5}
     return {"effect": effect, "status": "fitted", "effects": effect.split("+"), "n_params": n_params,
             "params": params, "params_sd": sd if sd is not None else {k: 0.01 for k in params},
@@ -168,20 +168,13 @@ def _few_window_case(k=5, gross=200.0):
     return e0
 
 
-def _entry_vs(e0, effect, e_after):
-    r = entry(effect, e_after)
-    gap0, gap1 = float(e0.mean()), float(np.mean(e_after))
-    r.update(gap_before=gap0, gap_after=gap1, shrink=1 - gap1 / gap0, score=1 - gap1 / gap0 - 0.005)
-    return r
-
-
 def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
     e0 = _few_window_case()
     fix = e0.copy()
     fix[e0 > 1] = 1.5  # explains every gross window down to the noise, leaves the rest alone
     half = e0.copy()
     half[e0 > 1] = 100.0  # removes half of each: 50 % shrink, but still gross
-    cands = lambda: [_entry_vs(e0, "actuator_saturation", fix), _entry_vs(e0, "armature", half)]  # noqa: E731
+    cands = lambda: [entry("actuator_saturation", fix, e0=e0), entry("armature", half, e0=e0)]  # noqa: E731
 
     def go(cfg=DiagnoseConfig(), c=None):
         c = c or cands()
@@ -198,17 +191,17 @@ def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
     # a candidate that fixes the gross windows but breaks a quiet one is not accepted
     broken = fix.copy()
     broken[0] = 15.0
-    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", broken), _entry_vs(e0, "armature", half)])
+    dec, c = go(c=[entry("actuator_saturation", broken, e0=e0), entry("armature", half, e0=e0)])
     assert dec["best_effect"] == "unexplained" and "evidence" not in c[0]
     # two effects that both explain the gross windows: those windows do not single one out
     fix2 = np.where(e0 > 1, 2.5, 1.0)
-    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", fix), _entry_vs(e0, "armature", fix2)])
+    dec, c = go(c=[entry("actuator_saturation", fix, e0=e0), entry("armature", fix2, e0=e0)])
     assert dec["best_effect"] == "unexplained" and "do not single one out" in dec["reason"]
     assert not any("evidence" in r for r in c)
     # one that fixes them but triples the error of every quiet window (still below 10 floors)
     # improves less than it worsens: its unadjusted p fails localized_alpha
     worse = np.where(e0 > 1, 1.5, 3.0)
-    dec, c = go(c=[_entry_vs(e0, "actuator_saturation", worse), _entry_vs(e0, "armature", half)])
+    dec, c = go(c=[entry("actuator_saturation", worse, e0=e0), entry("armature", half, e0=e0)])
     assert c[0]["p_value"] > DiagnoseConfig().localized_alpha
     assert dec["best_effect"] == "unexplained" and "evidence" not in c[0]
     # one gross window (one event, a push say) is too little to name anything by this rule: a
@@ -220,7 +213,7 @@ def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
     wild = e1 * np.exp(5.0 * (-1.0) ** np.arange(N))
 
     def one(cfg):
-        c = [_entry_vs(e1, "actuator_saturation", f1), _entry_vs(e1, "armature", wild)]
+        c = [entry("actuator_saturation", f1, e0=e1), entry("armature", wild, e0=e1)]
         return decide(c, [], None, e1, None, FLOOR, float(e1.mean()), cfg, BOX), c
 
     dec, c = one(DiagnoseConfig())
