@@ -79,9 +79,17 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   ``bound_tol`` of a prior-box edge other than neutral is ``"unexplained"``: the library effect
   was stretched to the edge of its physical range to mimic something else (on the benchmark arm,
   joint springs and cogging fitted as armature at twice the joint's own inertia, leaving 13–74
-  noise floors; every correctly named single of seeds 0 and 1 left at most 1.6). An inadequate
-  answer inside its range is still named, with a "partial" caution: on hardware logs the floor
-  is never reached, and an effect fitted well inside its range is a part of the answer.
+  noise floors; every correctly named single of seeds 0 and 1 left at most 1.6). An answer
+  between ``adequacy_ratio`` and ``inadequate_ratio`` (10) floors inside its range is still
+  named, with a "partial" caution. Above ``inadequate_ratio`` — the same 10 floors that make a
+  window gross for the localized rule — it is ``"unexplained"`` wherever its fit lies: the
+  effect removes part of the gap, but what stays is gross, so the library lacks the law that
+  leaves it (seeds 0–3, all five systems: the 4 not-in-library effects named as something —
+  a joint spring as COM offset at 109 floors, cogging as armature and Stribeck friction as
+  Coulomb at 13.8, a spring as actuator bias at 17.9 — left more than 10, every correctly
+  named single at most 1.6). ``decision["partial"]`` keeps the candidate, its shrink and its
+  ratio. On hardware logs, whose noise floor counts only the sensor noise, that makes almost
+  every answer ``"unexplained"``: read ``partial`` and the ranking there.
 * Alternatives: a named answer lists the candidates of its kind (singles or pairs) with at least
   ``min_shrink`` that it does not beat on the held-out windows (one-sided sign-flip p of its
   window errors against theirs ≥ ``alternative_alpha``, 0.05), in ``decision["alternatives"]`` and
@@ -151,7 +159,9 @@ class DiagnoseConfig:
       answer whose median held-out window error stays above ``adequacy_ratio`` noise floors has
       not explained the gap down to the noise; pairs are then tried, and if the answer's fit also
       sits within ``bound_tol`` (fraction of the prior box) of a box edge other than neutral it is
-      a stretched look-alike and the answer is ``"unexplained"``.
+      a stretched look-alike and the answer is ``"unexplained"``. Above ``inadequate_ratio`` noise
+      floors the answer is ``"unexplained"`` wherever its fit lies (``decision["partial"]`` keeps
+      the candidate); 0 turns that off.
     localized_ratio, localized_min_windows, localized_alpha: the localized-evidence rule (module
       docstring), applied only when no candidate passes the family test; ``localized_ratio = 0``
       turns it off.
@@ -186,6 +196,7 @@ class DiagnoseConfig:
     adequacy_ratio: float = 5.0
     bound_tol: float = 0.02
     min_pair_residual_gain: float = 0.5
+    inadequate_ratio: float = 10.0
     localized_ratio: float = 10.0
     localized_min_windows: int = 2
     localized_alpha: float = 0.05
@@ -501,7 +512,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     events, ev_note = detect_events(ds, host["tau"], host["tau_scale"])
     notes.append(ev_note)
     contacts = any(bool(np.any(o["ncon"] > 0)) for o in onestep)
-    scales = {"tau": host["tau_scale"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"],
+    scales = {"tau": host["tau_scale"], "tau_peak": host["tau_peak"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"],
               "fmax": host["fmax"], "dt": ds.dt, "contacts": contacts,
               "events": [(e["g_start"], e["g_end"]) for e in events]}
     lay = build_layout(m, scales, measured)
@@ -663,7 +674,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                          "signal std (open loop from the logged window start)"}
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
-                "alternatives": dec["alternatives"], "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
+                "alternatives": dec["alternatives"], "partial": dec["partial"],
+                "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -743,7 +755,9 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                      f"(pairs are tried; a pair may also win by cutting the median residual of its better "
                      f"member by >= {cfg.min_pair_residual_gain}); an answer above it whose fit lies within "
                      f"{cfg.bound_tol} of a prior-box edge other than neutral is 'unexplained' "
-                     f"(a stretched look-alike), otherwise a 'partial' caution"),
+                     f"(a stretched look-alike), otherwise a 'partial' caution"
+                     + (f"; an answer above {cfg.inadequate_ratio:g} is 'unexplained' wherever its fit lies "
+                        f"(decision['partial'] keeps it)" if cfg.inadequate_ratio > 0 else "")),
         "stability": (f"the named single effect refitted on the slow and the fast half of the training "
                       f"windows; in sd-whitened coordinates a difference with chi2 p < "
                       f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
@@ -917,6 +931,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     bb_shrink = bb["shrink"] if bb else float("nan")
     loc_note = (f"; {', '.join(loc_all)} each explain the held-out windows above {cfg.localized_ratio:g}x the noise "
                 f"floor, so those windows do not single one out" if len(loc_all) > 1 else "")
+    partial = None
     if best is None and not (bb and bb["significant"]):
         if gap0 > cfg.unexplained_floor_ratio * floor:
             best_effect = "unexplained"
@@ -937,6 +952,12 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                   f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.adequacy_ratio:g}) and "
                   f"its fit is stretched to the edge of its prior range ({', '.join(best['at_far_bound'])}): "
                   f"a look-alike of a law the library lacks")
+    elif cfg.inadequate_ratio > 0 and best["residual_ratio"] > cfg.inadequate_ratio:
+        best_effect = "unexplained"
+        partial = {"effect": best["effect"], "shrink": best["shrink"], "residual_ratio": best["residual_ratio"]}
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its typical held-out "
+                  f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.inadequate_ratio:g}): "
+                  f"it is a part of the gap, not its law (the library lacks what leaves the rest)")
     elif best.get("stability") and best["stability"]["drift"] and cfg.stability_decides:
         best_effect = "unexplained"
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg, box)}: "
@@ -970,7 +991,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
-            "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives}
+            "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives,
+            "partial": partial}
 
 
 def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
@@ -1125,6 +1147,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True, alternatives=dec["alternatives"],
+                            partial=dec["partial"],
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None

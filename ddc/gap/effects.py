@@ -182,7 +182,9 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
 
     Args:
       m: the nominal model (before the simulator's structural tweaks).
-      scales: data scales (``tau [nv]`` N·m, ``vel [nv]``, ``Mdiag [nv]``, ``fmax [nu]`` actuator
+      scales: data scales (``tau [nv]`` N·m (RMS), optional ``tau_peak [nv]`` N·m (a peak; the
+        Coulomb prior's upper end, since a friction above every force that acts on the joint
+        would hold it still; default ``tau``), ``vel [nv]``, ``Mdiag [nv]``, ``fmax [nu]`` actuator
         force, ``dt`` s, ``contacts`` bool — any contact in the nominal one-step simulation,
         ``events``: list of ``(t_start, t_end)`` global seconds).
       measured_joints: model joint names whose ``qpos`` the logs measure.
@@ -191,6 +193,7 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     slices, applicable, index = {}, {}, {}
     nv, nu = m.nv, m.nu
     tau = np.maximum(np.asarray(scales["tau"], float), 1e-3)
+    tau_pk = np.maximum(np.asarray(scales.get("tau_peak", tau), float), tau)
     vel = np.maximum(np.asarray(scales["vel"], float), 1e-2)
     Md = np.maximum(np.asarray(scales["Mdiag"], float), 1e-6)
     fmax = np.maximum(np.asarray(scales["fmax"], float), 1e-3) if nu else np.zeros(0)
@@ -223,7 +226,7 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     # joint-level
     fl0 = m.dof_frictionloss[dof_sel]
     add("joint_coulomb_friction", dof_names, ["N" if s else "N·m" for s in slide], [0.0] * len(dof_sel),
-        [-max(f - TINY_FRICTION, 0.0) for f in fl0], [float(tau[d]) for d in dof_sel])
+        [-max(f - TINY_FRICTION, 0.0) for f in fl0], [float(tau_pk[d]) for d in dof_sel])
     add("joint_viscous_damping", dof_names, ["N·s/m" if s else "N·m·s/rad" for s in slide], [0.0] * len(dof_sel),
         [-float(m.dof_damping[d]) for d in dof_sel], [float(tau[d] / vel[d]) for d in dof_sel])
     add("armature", dof_names, ["kg" if s else "kg·m²" for s in slide], [0.0] * len(dof_sel),

@@ -216,11 +216,24 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
         return np.clip((frac - lo) / np.maximum(hi - lo, 1e-300), 0, 1)
 
     if effect == "joint_coulomb_friction":
-        pts += [at(f * hi) for f in (0.05, 0.2, 0.5)]
+        # fractions of the RMS force scale: the box reaches the peak force, which noise and single
+        # large excursions inflate, so starts at its fractions would sit far above typical friction
+        s0 = layout.slices[effect].start
+        rms = np.maximum(np.asarray(scales["tau"], float), 1e-3)[np.asarray(layout.sizes["dof_sel"], int)]
+        ref = np.minimum(rms[np.asarray(idx, int) - s0], hi)
+        pts += [at(f * ref) for f in (0.05, 0.2, 0.5, 1.0)]
     elif effect == "actuator_delay":
         pts += [np.array([f]) for f in (0.15, 0.4, 0.8)]
     elif effect == "actuator_saturation":
         pts += [np.full(len(idx), f) for f in (0.85, 0.6, 0.35, 0.1)]
+        # one motor saturating while the others do not (arm-3-009: a common limit stayed at "none",
+        # the gradient of an unsaturated limit being zero); up to 6 actuators, to bound the cost
+        if 1 < len(idx) <= 6:
+            for a in range(len(idx)):
+                for f in (0.6, 0.35, 0.1):
+                    s = neu.copy()
+                    s[a] = f
+                    pts.append(s)
     elif effect == "backlash":
         # the cost is multimodal in the gap (an impact a step early or late): a grid over the gap,
         # at a light and a heavy rotor (0.02 and 0.1 of the dof's inertia; the prior is [0.001, 0.2])

@@ -66,7 +66,8 @@ def one_step(plant, ds, theta) -> list:
 def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
     """MuJoCo C pass over every logged state: force scales and (with ``onestep``) implied forces.
 
-    Returns ``{"tau_scale" [nv], "vel_scale" [nv], "Mdiag" [nv], "fmax" [nu], "frms" [nu],
+    Returns ``{"tau_scale" [nv] (RMS of the actuator and bias forces), "tau_peak" [nv] (99th
+    percentile of ``|qfrc_actuator − qfrc_bias|``), "vel_scale" [nv], "Mdiag" [nv], "fmax" [nu], "frms" [nu],
     "tau": per log [T-1, nv] or None}``.
     """
     d = mujoco.MjData(m)
@@ -81,6 +82,7 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
     # diagonal of M in MuJoCo's sparse row storage (the last entry of each row); checked once below
     madr = (np.asarray(m.M_rowadr) + np.asarray(m.M_rownnz) - 1) if hasattr(m, "M_rowadr") else None
     res = np.zeros(nv)
+    net = []  # |applied − bias| generalized force per sampled state: the peak scale below
     for li in range(len(ds.logs)):
         Q, V, U = ds.qpos[li], ds.qvel[li], ds.ctrl[li]
         T = Q.shape[0]
@@ -93,6 +95,7 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
             mujoco.mj_forward(m, d)
             s_act += d.qfrc_actuator ** 2
             s_bias += d.qfrc_bias ** 2
+            net.append(np.abs(d.qfrc_actuator - d.qfrc_bias))
             if madr is not None:
                 Msp = d.M if hasattr(d, "M") else d.qM
                 if cnt == 0:
@@ -119,7 +122,10 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
     cnt = max(cnt, 1)
     tau_scale = np.sqrt((s_act + s_bias) / cnt)
     vel = np.sqrt(np.mean(np.concatenate([v ** 2 for v in ds.qvel], 0), 0)) if ds.qvel else np.ones(nv)
-    return {"tau_scale": np.maximum(tau_scale, 1e-3), "vel_scale": np.maximum(vel, 1e-2),
+    # 99th percentile, not the max: one noisy velocity sample (Coriolis terms) must not set it
+    tau_peak = np.percentile(np.stack(net), 99.0, axis=0) if net else np.zeros(nv)
+    return {"tau_scale": np.maximum(tau_scale, 1e-3), "tau_peak": np.maximum(tau_peak, 1e-3),
+            "vel_scale": np.maximum(vel, 1e-2),
             "Mdiag": np.maximum(mdiag / cnt, 1e-9), "fmax": fmax, "frms": np.sqrt(f2 / cnt),
             "tau": taus if onestep is not None else None}
 

@@ -65,24 +65,51 @@ def test_stretched_inadequate_answer_is_unexplained():
     dec = run([look])
     assert dec["best_effect"] == "unexplained" and dec["verdict"] == "unexplained"
     assert "stretched" in dec["reason"] and "armature[j]" in dec["reason"]
-    # the same fit well inside its box is a partial answer, named with a caution
-    part = entry("armature", np.full(N, 20.0), {"armature[j]": 0.5})
+    assert dec["partial"] is None  # the stretched rule keeps no partial candidate
+    # the same fit well inside its box, between the adequacy (5) and inadequacy (10) ratios, is a
+    # partial answer, named with a caution
+    part = entry("armature", np.full(N, 8.0), {"armature[j]": 0.5})
     dec = run([part])
-    assert dec["best_effect"] == "armature" and "partial" in dec["reason"]
-    # and a looser threshold accepts the stretched one
-    dec = run([entry("armature", np.full(N, 20.0), {"armature[j]": 0.995})], cfg=DiagnoseConfig(adequacy_ratio=25.0))
+    assert dec["best_effect"] == "armature" and "partial" in dec["reason"] and dec["partial"] is None
+    # and looser thresholds accept the stretched one
+    dec = run([entry("armature", np.full(N, 20.0), {"armature[j]": 0.995})],
+              cfg=DiagnoseConfig(adequacy_ratio=25.0, inadequate_ratio=25.0))
     assert dec["best_effect"] == "armature"
 
 
+def test_gross_residual_is_unexplained_wherever_the_fit_lies():
+    # well inside its box, 97.5 % shrink, but 10.5 noise floors left: a part of the gap, not its law
+    r = entry("armature", np.full(N, 10.5), {"armature[j]": 0.5})
+    dec = run([r])
+    assert r["significant"] and not r["at_far_bound"]
+    assert dec["best_effect"] == "unexplained" and "not its law" in dec["reason"]
+    assert dec["partial"]["effect"] == "armature" and dec["partial"]["residual_ratio"] == pytest.approx(10.5)
+    assert dec["partial"]["shrink"] == pytest.approx(r["shrink"]) and dec["alternatives"] == []
+    # just below the threshold it is named, with the partial caution
+    dec = run([entry("armature", np.full(N, 9.5), {"armature[j]": 0.5})])
+    assert dec["best_effect"] == "armature" and "partial" in dec["reason"] and dec["partial"] is None
+    # the switch
+    dec = run([entry("armature", np.full(N, 10.5), {"armature[j]": 0.5})], cfg=DiagnoseConfig(inadequate_ratio=0.0))
+    assert dec["best_effect"] == "armature" and "partial" in dec["reason"]
+    # a pair is judged the same way
+    a = entry("armature", np.full(N, 60.0))
+    pair = entry("armature+joint_viscous_damping", np.full(N, 30.0), n_params=2)
+    pair["p_value_vs_best_member"] = 2.0 ** -N
+    pair["_better_shrink"], pair["_better"] = a["shrink"], "armature"
+    dec = run([a], [pair])
+    assert pair["significant"] and dec["best_effect"] == "unexplained"
+    assert dec["partial"]["effect"] == "armature+joint_viscous_damping"
+
+
 def test_pair_wins_by_cutting_the_residual_of_its_better_member():
-    a = entry("armature", np.full(N, 12.0))  # 97 % shrink, 12 floors left
+    a = entry("armature", np.full(N, 9.0))  # 98 % shrink, 9 floors left
     b = entry("joint_viscous_damping", np.full(N, 300.0))
     pair = entry("armature+joint_viscous_damping", np.full(N, 1.1), n_params=2)
     pair["p_value_vs_best_member"] = 2.0 ** -N  # better than the member in every window
     pair["_better_shrink"], pair["_better"] = a["shrink"], "armature"
     assert pair["shrink"] - a["shrink"] < DiagnoseConfig().min_pair_gain  # the shrink rule alone rejects it
     dec = run([a, b], [pair])
-    assert pair["significant"] and pair["residual_gain_vs_best_member"] == pytest.approx(1 - 1.1 / 12.0)
+    assert pair["significant"] and pair["residual_gain_vs_best_member"] == pytest.approx(1 - 1.1 / 9.0)
     assert dec["best_effect"] == "armature+joint_viscous_damping"
     # without the residual rule the pair does not add enough
     for r in (a, b, pair):

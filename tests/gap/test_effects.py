@@ -238,3 +238,43 @@ def test_payload_candidates_include_the_floating_base(xml, base):
     if base:
         assert targets[0] == base
     assert len(targets) <= 6
+
+
+def test_coulomb_prior_reaches_the_peak_force_and_starts_at_the_rms():
+    """Coulomb friction can exceed the RMS force on a joint (the benchmark draws up to 0.2 of the
+    joint's force scale; cartpole-3-009 drew 2.1x the logged RMS): the box ends at the peak
+    (never below the RMS), while the start grid stays at fractions of the RMS."""
+    from ddc.gap.fit import initial_points
+
+    m = mujoco.MjModel.from_xml_path(PEND)
+    base = {"tau": np.array([2.0]), "vel": np.array([2.0]), "Mdiag": np.array([0.1]), "fmax": np.array([2.0]),
+            "dt": DT}
+    s = slice(None)
+    for peak, hi in ((None, 2.0), (5.0, 5.0), (1.0, 2.0)):
+        sc = dict(base) if peak is None else dict(base, tau_peak=np.array([peak]))
+        lay = build_layout(m, sc, ["hinge"])
+        s = lay.slices["joint_coulomb_friction"]
+        assert lay.hi[s] == pytest.approx([hi]), peak
+        idx = lay.indices("joint_coulomb_friction")
+        pts = initial_points(lay, "joint_coulomb_friction", idx, sc)
+        vals = sorted(float(lay.lo[idx][0] + p[0] * (lay.hi[idx][0] - lay.lo[idx][0])) for p in pts)
+        assert vals == pytest.approx([0.0, 0.1, 0.4, 1.0, 2.0], abs=1e-9), peak
+
+
+def test_saturation_starts_include_one_motor_at_a_time():
+    """A limit on one of several motors: a common start grid saturates every motor alike, and the
+    gradient of a limit that is never reached is zero, so each motor also gets its own grid."""
+    from ddc.gap.fit import initial_points
+
+    m = mujoco.MjModel.from_xml_path(str(asset("planar_arm_2.xml")))
+    nv, nu = m.nv, m.nu
+    assert nu == 2
+    sc = {"tau": np.ones(nv), "vel": np.ones(nv), "Mdiag": np.ones(nv), "fmax": np.full(nu, 2.0), "dt": 0.01}
+    lay = build_layout(m, sc, [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)])
+    idx = lay.indices("actuator_saturation")
+    pts = np.array(initial_points(lay, "actuator_saturation", idx, sc))
+    assert np.allclose(pts[0], 1.0)  # neutral: no limit (the top of the box)
+    common = [p for p in pts[1:] if p[0] == p[1]]
+    single = [tuple(p) for p in pts[1:] if p[0] != p[1]]
+    assert len(common) == 4
+    assert sorted(single) == sorted([(f, 1.0) for f in (0.6, 0.35, 0.1)] + [(1.0, f) for f in (0.6, 0.35, 0.1)])
