@@ -69,7 +69,7 @@ def test_stretched_inadequate_answer_is_unexplained():
     # the same fit well inside its box, between the adequacy (5) and inadequacy (10) ratios, is a
     # partial answer, named with a caution
     part = entry("armature", np.full(N, 8.0), {"armature[j]": 0.5})
-    dec = run([part])
+    dec = run([part], cfg=DiagnoseConfig(inadequate_ratio=10.0))
     assert dec["best_effect"] == "armature" and "partial" in dec["reason"] and dec["partial"] is None
     # and looser thresholds accept the stretched one
     dec = run([entry("armature", np.full(N, 20.0), {"armature[j]": 0.995})],
@@ -78,16 +78,21 @@ def test_stretched_inadequate_answer_is_unexplained():
 
 
 def test_gross_residual_is_unexplained_wherever_the_fit_lies():
-    # well inside its box, 97.5 % shrink, but 10.5 noise floors left: a part of the gap, not its law
-    r = entry("armature", np.full(N, 10.5), {"armature[j]": 0.5})
+    # well inside its box, 98.6 % shrink, but 5.5 noise floors left: a part of the gap, not its law
+    r = entry("armature", np.full(N, 5.5), {"armature[j]": 0.5})
     dec = run([r])
     assert r["significant"] and not r["at_far_bound"]
     assert dec["best_effect"] == "unexplained" and "not its law" in dec["reason"]
-    assert dec["partial"]["effect"] == "armature" and dec["partial"]["residual_ratio"] == pytest.approx(10.5)
+    assert dec["partial"]["effect"] == "armature" and dec["partial"]["residual_ratio"] == pytest.approx(5.5)
     assert dec["partial"]["shrink"] == pytest.approx(r["shrink"]) and dec["alternatives"] == []
-    # just below the threshold it is named, with the partial caution
-    dec = run([entry("armature", np.full(N, 9.5), {"armature[j]": 0.5})])
+    # below the threshold it is named, without a caution
+    dec = run([entry("armature", np.full(N, 4.5), {"armature[j]": 0.5})])
+    assert dec["best_effect"] == "armature" and "partial" not in dec["reason"] and dec["partial"] is None
+    # a larger inadequate_ratio opens a band where it is named with the partial caution
+    cfg10 = DiagnoseConfig(inadequate_ratio=10.0)
+    dec = run([entry("armature", np.full(N, 9.5), {"armature[j]": 0.5})], cfg=cfg10)
     assert dec["best_effect"] == "armature" and "partial" in dec["reason"] and dec["partial"] is None
+    assert run([entry("armature", np.full(N, 10.5), {"armature[j]": 0.5})], cfg=cfg10)["best_effect"] == "unexplained"
     # the switch
     dec = run([entry("armature", np.full(N, 10.5), {"armature[j]": 0.5})], cfg=DiagnoseConfig(inadequate_ratio=0.0))
     assert dec["best_effect"] == "armature" and "partial" in dec["reason"]
@@ -99,6 +104,37 @@ def test_gross_residual_is_unexplained_wherever_the_fit_lies():
     dec = run([a], [pair])
     assert pair["significant"] and dec["best_effect"] == "unexplained"
     assert dec["partial"]["effect"] == "armature+joint_viscous_damping"
+
+
+def test_a_clean_push_needs_less_shrink():
+    """A push whose gap is only ~14 noise floors cannot reach 90 % shrink against the noise; when its
+    pulses leave every held-out window below 10 floors, 80 % is enough. Pulses that stand in for a
+    persistent effect leave a gross window and still need 90 %."""
+    e0 = np.ones(N)
+    e0[[3, 9]] = 130.0  # the push lives in two windows: the mean gap is 14 floors
+    gap0 = float(e0.mean())
+
+    def push(e_after):
+        r = entry("external_disturbance", e_after, {"external_disturbance[pulse0.hinge]": 1.0}, n_params=3, e0=e0)
+        r["p_value"] = 1e-12  # its own F-test
+        return r
+
+    def go(r, cfg=DiagnoseConfig()):
+        return decide([r], [], None, e0, None, FLOOR, gap0, cfg, {})
+
+    clean = np.full(N, 1.0)
+    clean[[3, 9]] = 9.0
+    r = push(clean)
+    assert 0.8 < r["shrink"] < 0.9
+    assert go(r)["best_effect"] == "external_disturbance" and r["significant"]
+    assert go(push(clean), DiagnoseConfig(disturbance_clean_shrink=0.95))["best_effect"] != "external_disturbance"
+    assert go(push(clean), DiagnoseConfig(localized_ratio=0.0))["best_effect"] != "external_disturbance"
+    # the same shrink with one window left gross is not enough
+    gross = np.full(N, 1.0)
+    gross[3], gross[9] = 12.0, 10.0
+    r = push(gross)
+    assert 0.8 < r["shrink"] < 0.9 and np.max(gross) > 10
+    assert go(r)["best_effect"] != "external_disturbance" and not r["significant"]
 
 
 def test_pair_wins_by_cutting_the_residual_of_its_better_member():
@@ -114,7 +150,7 @@ def test_pair_wins_by_cutting_the_residual_of_its_better_member():
     # without the residual rule the pair does not add enough
     for r in (a, b, pair):
         r.pop("significant", None)
-    dec = run([a, b], [pair], cfg=DiagnoseConfig(min_pair_residual_gain=2.0))
+    dec = run([a, b], [pair], cfg=DiagnoseConfig(min_pair_residual_gain=2.0, inadequate_ratio=10.0))
     assert not pair["significant"] and dec["best_effect"] == "armature"
 
 
