@@ -63,7 +63,7 @@ def make_problem(cfg: Config):
     import ddc.dynamics
     import ddc.envs
     from ddc import ddp
-    from ddc.envs.quadrotor import quat_to_mat
+    from ddc.kinematics import quat_to_mat
 
     env = ddc.envs.make("quadrotor", mode="differentiable")
     f = ddc.dynamics.from_env(env)

@@ -27,16 +27,7 @@ import numpy as np
 from ddc.envs._classic import body_id, load_asset, substeps, vector
 from ddc.envs.base import Env
 from ddc.envs.registry import register
-
-
-def quat_to_mat(q):
-    """Rotation matrix ``[3, 3]`` of a unit quaternion ``q = (w, x, y, z)`` (no normalization)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+from ddc.kinematics import quat_to_mat
 
 
 class Quadrotor(Env):
