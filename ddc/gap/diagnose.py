@@ -816,6 +816,14 @@ def far_bound(r: dict, box: dict, tol: float) -> list:
     return out
 
 
+def below_gross(e, floor: float, cfg: DiagnoseConfig) -> bool:
+    """Every held-out window error in ``e`` ``[n]`` is finite and below ``cfg.localized_ratio``
+    noise floors (no window left gross); False when the rule is off or ``e`` is empty."""
+    e = np.asarray(e, float)
+    return bool(cfg.localized_ratio > 0 and e.size > 0 and np.all(np.isfinite(e))
+                and np.max(e) < cfg.localized_ratio * max(floor, 1e-300))
+
+
 def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[dict | None, list]:
     """The localized-evidence rule (module docstring): the one single that brings every held-out
     window below ``cfg.localized_ratio`` noise floors where the nominal model leaves at least
@@ -836,11 +844,10 @@ def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[
         return None, []
     ok = []
     for r in singles:
-        e = np.asarray(r["_e"], float)
-        if (r["effect"] == "external_disturbance" or r.get("diverged") or e.shape != e0.shape
-                or not np.all(np.isfinite(e))):
+        if (r["effect"] == "external_disturbance" or r.get("diverged")
+                or np.shape(r["_e"]) != e0.shape):
             continue
-        if (np.max(e) < thr and r["p_value"] < cfg.localized_alpha and r["shrink"] >= cfg.min_shrink
+        if (below_gross(r["_e"], floor, cfg) and r["p_value"] < cfg.localized_alpha and r["shrink"] >= cfg.min_shrink
                 and (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor):
             ok.append(r)
     if len(ok) != 1:  # none, or several effects explain the gross windows: the windows do not single one out
@@ -906,10 +913,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         ok = r["shrink"] >= cfg.min_shrink
         if r.get("effect") == "external_disturbance":
             # pulses are fitted on the windows they explain, so a push must explain its gap nearly
-            # whole, or leave no window gross (pulses on a persistent effect leave 20+ floors)
-            e = np.asarray(r.get("_e", []), float)
-            clean = (cfg.localized_ratio > 0 and e.size > 0 and bool(np.all(np.isfinite(e)))
-                     and float(np.max(e)) < cfg.localized_ratio * floor)
+            # whole, or leave no window gross (pulses standing in for a persistent effect left a
+            # worst window of 9.5 floors or more on the benchmark)
+            clean = below_gross(r.get("_e", []), floor, cfg)
             ok = r["shrink"] >= cfg.disturbance_min_shrink or (clean and r["shrink"] >= cfg.disturbance_clean_shrink)
         return bool(r["p_adjusted"] < cfg.alpha and ok and
                     (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor)

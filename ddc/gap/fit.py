@@ -220,8 +220,8 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
         # large excursions inflate, so starts at its fractions would sit far above typical friction
         s0 = layout.slices[effect].start
         rms = np.maximum(np.asarray(scales["tau"], float), 1e-3)[np.asarray(layout.sizes["dof_sel"], int)]
-        ref = np.minimum(rms[np.asarray(idx, int) - s0], hi)
-        pts += [at(f * ref) for f in (0.05, 0.2, 0.5, 1.0)]
+        ref = rms[np.asarray(idx, int) - s0]
+        pts += [at(f * ref) for f in (0.05, 0.2, 0.5, 1.0)]  # at() clips to the box
     elif effect == "actuator_delay":
         pts += [np.array([f]) for f in (0.15, 0.4, 0.8)]
     elif effect == "actuator_saturation":
