@@ -62,7 +62,8 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   shrink (or nothing physical is significant), or when nothing is significant although the gap is
   above ``unexplained_floor_ratio`` noise floors.
 * Regime stability: the named single effect is refitted on the slower and the faster half of the
-  training windows (their RMS normalized measured velocity). A constant of physics fits the same
+  training windows (their RMS normalized measured velocity; for a per-dof effect that of the dofs
+  carrying it, :func:`stability_weights`). A constant of physics fits the same
   on both halves; a look-alike of an out-of-library law does not (quadratic drag fitted as viscous
   damping needs a larger coefficient at speed). In coordinates whitened by the halves' combined
   Gauss–Newton standard deviations :math:`s_j = (sd_{slow,j}^2 + sd_{fast,j}^2)^{1/2}`, with
@@ -104,16 +105,20 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   ``n`` held-out windows cannot give :math:`p < 2^{-k}` when the gap lives in ``k`` of them
   (a saturation reached a few times, a car's drift events), whatever happens there. Such a gap
   is still held-out evidence when it is gross: the nominal model leaves at least
-  ``localized_min_windows`` (2) held-out windows above ``localized_ratio`` (10) noise floors —
-  above every window of the benchmark's 39 gap-free cases (at most 8.3, pendulum-2-013) — and a single
+  ``localized_min_windows`` (1) held-out windows above ``localized_ratio`` (10) noise floors —
+  above every window of the benchmark's gap-free cases (at most 8.3, pendulum-2-013) — and a single
   candidate brings *every* held-out window below ``localized_ratio`` floors (it explains the
-  gross windows and breaks none of the others), with the usual ``min_shrink`` and noise-floor gain and
-  an unadjusted sign-flip p below ``localized_alpha`` (0.05: it improves the windows more than it
-  worsens them). It must be the only candidate that does: when several explain the gross windows
-  (a failed backlash fit on seed-2 arm left armature, COM offset and gain all below 6 floors),
-  those windows do not tell them apart and nothing is named by this rule. The answer is marked
-  ``evidence: "localized"`` in the ranking and the reason; the adequacy and stability checks then
-  apply as to any answer. Pairs and
+  gross windows), with the usual ``min_shrink`` and noise-floor gain, and does not make the other
+  (quiet) windows worse: the one-sided sign-flip test of "the quiet windows' errors grew" stays
+  at ``p >= localized_alpha`` (0.05). The quiet windows are tested on their own because the
+  gross ones carry the evidence: a test over all windows (the rule before ``localized_min_windows``
+  became 1) needs ``k >= 5`` gross windows to reach 0.05 at all, and failed a car's one drift event
+  explained from 51 to 3.8 floors (rc_car-3-019, p = 0.14) and a cart's two saturation windows
+  explained from 75 to 0.8 floors (cartpole-5-007, p = 0.065). It must be the only candidate
+  that does: when several explain the gross windows (a failed backlash fit on seed-2 arm left
+  armature, COM offset and gain all below 6 floors), those windows do not tell them apart and
+  nothing is named by this rule. The answer is marked ``evidence: "localized"`` in the ranking
+  and the reason; the adequacy and stability checks then apply as to any answer. Pairs and
   ``external_disturbance`` (its own F-test) do not enter.
 """
 from __future__ import annotations
@@ -206,7 +211,7 @@ class DiagnoseConfig:
     min_pair_residual_gain: float = 0.5
     inadequate_ratio: float = 5.0
     localized_ratio: float = 10.0
-    localized_min_windows: int = 2
+    localized_min_windows: int = 1
     localized_alpha: float = 0.05
     alternative_alpha: float = 0.05
     stability_alpha: float = 0.05
@@ -757,7 +762,7 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                          f"does not beat on the held-out windows (sign-flip p >= {cfg.alternative_alpha})"),
         "localized": (f"only when nothing passes the family test: >= {cfg.localized_min_windows} "
                       f"held-out windows above {cfg.localized_ratio:g} noise floors before, every "
-                      f"held-out window below it after, unadjusted p < {cfg.localized_alpha}, "
+                      f"held-out window below it after, the quiet windows not worse (sign-flip p >= {cfg.localized_alpha}), "
                       f"shrink and gain as above, the only single that passes" if cfg.localized_ratio > 0 else "off"),
         "adequacy": (f"residual_ratio = median held-out window error / noise floor; above "
                      f"{cfg.adequacy_ratio:g} the best single does not explain the gap down to the noise "
@@ -827,12 +832,12 @@ def below_gross(e, floor: float, cfg: DiagnoseConfig) -> bool:
 def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[dict | None, list]:
     """The localized-evidence rule (module docstring): the one single that brings every held-out
     window below ``cfg.localized_ratio`` noise floors where the nominal model leaves at least
-    ``cfg.localized_min_windows`` above it.
+    ``cfg.localized_min_windows`` above it, without making the quiet windows worse.
 
-    Reads ``_e`` (``[n]`` held-out window errors), ``p_value``, ``shrink``, ``gap_before``,
-    ``gap_after`` of the entries. Returns ``(entry, passing)``: ``entry`` is ``None`` unless
-    exactly one candidate passes (several passing means the gross windows do not tell the effects
-    apart); ``passing`` names those that pass. Sets ``localized = {k, max_before, max_after}`` (in
+    Reads ``_e`` (``[n]`` held-out window errors), ``shrink``, ``gap_before``, ``gap_after`` of the
+    entries. Returns ``(entry, passing)``: ``entry`` is ``None`` unless exactly one candidate
+    passes (several passing means the gross windows do not tell the effects apart); ``passing``
+    names those that pass. Sets ``localized = {k, max_before, max_after, p_quiet_worse}`` (in
     noise floors) on the entry returned.
     """
     if not cfg.localized_ratio > 0:
@@ -840,22 +845,29 @@ def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[
     e0 = np.asarray(e0, float)
     thr = cfg.localized_ratio * max(floor, 1e-300)
     gross = e0 > thr
-    if int(gross.sum()) < cfg.localized_min_windows:
+    if int(gross.sum()) < max(cfg.localized_min_windows, 1):
         return None, []
+    quiet = ~gross
     ok = []
     for r in singles:
         if (r["effect"] == "external_disturbance" or r.get("diverged")
                 or np.shape(r["_e"]) != e0.shape):
             continue
-        if (below_gross(r["_e"], floor, cfg) and r["p_value"] < cfg.localized_alpha and r["shrink"] >= cfg.min_shrink
+        e = np.asarray(r["_e"], float)
+        if not (below_gross(e, floor, cfg) and r["shrink"] >= cfg.min_shrink
                 and (r["gap_before"] - r["gap_after"]) >= cfg.min_gain_floor * floor):
-            ok.append(r)
+            continue
+        # "the quiet windows got worse" as the one-sided alternative: log(e / e0) summed > 0
+        p_worse = signflip_pvalue(e[quiet], e0[quiet], seed=cfg.seed) if quiet.any() else 1.0
+        if p_worse >= cfg.localized_alpha:
+            ok.append((r, p_worse))
     if len(ok) != 1:  # none, or several effects explain the gross windows: the windows do not single one out
-        return None, [r["effect"] for r in ok]
-    best = ok[0]
+        return None, [r["effect"] for r, _ in ok]
+    best, p_worse = ok[0]
     f = max(floor, 1e-300)
     best["localized"] = {"k": int(gross.sum()), "max_before": float(e0.max() / f),
-                         "max_after": float(np.max(best["_e"]) / f)}
+                         "max_after": float(np.max(best["_e"]) / f),
+                         "p_quiet_worse": float(p_worse)}
     return best, [best["effect"]]
 
 
@@ -990,7 +1002,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                       f"the nominal model leaves {loc['localized']['k']} held-out windows above "
                       f"{cfg.localized_ratio:g}x the noise floor (up to {loc['localized']['max_before']:.3g}x), "
                       f"{best['effect']} leaves every held-out window below it (at most "
-                      f"{loc['localized']['max_after']:.3g}x; unadjusted p = {best['p_value']:.2g}, score "
+                      f"{loc['localized']['max_after']:.3g}x; the quiet windows not worse, p = "
+                      f"{loc['localized']['p_quiet_worse']:.2g}; score "
                       f"{best['score']:.3f}); the family test cannot reach significance on so few windows "
                       f"(adjusted p = {best['p_adjusted']:.2g})")
         else:
@@ -1091,24 +1104,73 @@ def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
+#: effects whose parameters act each on one dof: the stability split weighs those dofs' speeds
+PER_DOF_EFFECTS = ("joint_coulomb_friction", "joint_viscous_damping", "armature")
+
+
+def stability_weights(lay, fr: FitResult, dims) -> dict:
+    r"""Weights of the measured velocity channels in the stability split of ``fr``'s effect.
+
+    A per-dof effect (:data:`PER_DOF_EFFECTS`) is split by the speed of the dofs that carry it:
+    the weight of dof ``j`` is :math:`z_j^2 = ((\theta_j - \theta_{0,j}) / sd_j)^2`, the squared
+    whitened deviation of its fitted parameter from neutral (normalized to sum 1). A look-alike
+    law shows in that dof's own speed (quadratic drag on a cart's slider, fitted as viscous
+    damping, differed by 1–18 % between halves split by the speed of all joints, which the
+    pole's swing dominates). Returns ``{"qvel:<joint>": weight}``; empty (all measured velocities
+    alike) for other effects, or when no carrying dof's velocity is measured.
+    """
+    if fr.name not in PER_DOF_EFFECTS:
+        return {}
+    s0 = lay.slices[fr.name].start
+    joints = lay.index[fr.name]
+    sd = np.nan_to_num(np.asarray(fr.sd, float), nan=np.inf)
+    z2 = ((fr.theta[fr.idx] - lay.neutral[fr.idx]) / np.maximum(sd, 1e-300)) ** 2
+    w = {}
+    for k, i in enumerate(fr.idx):
+        ch = f"qvel:{joints[int(i) - s0]}"
+        if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
+            w[ch] = w.get(ch, 0.0) + float(z2[k])
+    tot = sum(w.values())
+    return {c: v / tot for c, v in w.items()} if tot > 0 else {}
+
+
+def window_speeds(y, mask, dims, sig, weights: dict | None = None) -> np.ndarray:
+    r"""Speed of each window for the stability split: ``[n]`` from outputs ``y [n, T, ny]``.
+
+    :math:`\sqrt{\sum_c w_c \overline{(v_c/\sigma_c)^2}}` over the measured velocity channels
+    ``c`` (``dims`` ``"qvel:..."``), means over each window's valid steps (``mask``), with the
+    ``weights`` of :func:`stability_weights`; without weights, the RMS over all velocity channels
+    and steps (every channel alike).
+    """
+    y, mask = np.asarray(y, float), np.asarray(mask, float)
+    vc = np.array([d.startswith("qvel:") for d in dims])
+    v = y[:, :, vc] / np.asarray(sig, float)[vc]
+    mk = mask[:, :, vc]
+    if not weights:
+        return np.sqrt(np.sum(v * v * mk, axis=(1, 2)) / np.maximum(mk.sum(axis=(1, 2)), 1))
+    names = [d for d in dims if d.startswith("qvel:")]
+    wv = np.array([weights.get(n, 0.0) for n in names])
+    per = np.sum(v * v * mk, axis=1) / np.maximum(mk.sum(axis=1), 1)  # [n, nyv]
+    return np.sqrt(per @ wv)
+
+
 def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict:
     """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w``.
 
-    Speed of a window: RMS over its steps of the measured velocities normalized by their scales.
+    Speed of a window: :func:`window_speeds` with :func:`stability_weights` (the speed of the dofs
+    that carry a per-dof effect; else all measured velocities normalized by their scales).
     Both refits start at the full fit. Records the halves' values and Gauss–Newton sds, and per
     parameter ``j`` (deviation from neutral ``Δ``) ``z_j = |Δ_slow − Δ_fast| / sqrt(sd_slow² +
     sd_fast²)`` and ``rel_j = |Δ_slow − Δ_fast| / ((|Δ_slow| + |Δ_fast|) / 2)`` for the report;
     :func:`drifts` decides on their whitened norms.
     """
-    nq = len(ds.out_qpos)
-    v = np.asarray(w.y)[:, :, nq:] / ds.sig[nq:]
-    mk = np.asarray(w.mask)[:, :, nq:]
-    speed = np.sqrt(np.sum(v * v * mk, axis=(1, 2)) / np.maximum(mk.sum(axis=(1, 2)), 1))
+    wts = stability_weights(lay, fr, ds.dims)
+    speed = window_speeds(w.y, w.mask, ds.dims, ds.sig, wts)
     order = np.argsort(speed, kind="stable")
     half = w.n // 2
     idx = fr.idx
-    out = {"split": "speed", "names": [lay.names[i] for i in idx], "n_windows": [int(half), int(w.n - half)],
-           "speed_median": float(np.median(speed))}
+    out = {"split": "speed", "split_weights": wts, "names": [lay.names[i] for i in idx],
+           "n_windows": [int(half), int(w.n - half)], "speed_median": float(np.median(speed))}
     th, sd = [], []
     for sub in (order[:half], order[half:]):
         f = fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(sub)), ds.sig, fcfg,

@@ -262,16 +262,20 @@ def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
     assert dec["best_effect"] == "unexplained" and "do not single one out" in dec["reason"]
     assert not any("evidence" in r for r in c)
     # one that fixes them but triples the error of every quiet window (still below 10 floors)
-    # improves less than it worsens: its unadjusted p fails localized_alpha
+    # makes the quiet windows worse: not accepted, though it improves the sum of log ratios
     worse = np.where(e0 > 1, 1.5, 3.0)
     dec, c = go(c=[entry("actuator_saturation", worse, e0=e0), entry("armature", half, e0=e0)])
-    assert c[0]["p_value"] > DiagnoseConfig().localized_alpha
+    assert c[0]["shrink"] > 0.9  # the gross windows dominate the gap
     assert dec["best_effect"] == "unexplained" and "evidence" not in c[0]
-    # one gross window (one event, a push say) is too little to name anything by this rule: a
-    # candidate that fixes it and improves every quiet window a little (raw p = 2^-20), whose
-    # family-adjusted p a wild competitor (+-5 in log ratio per window) keeps above alpha
+    # quiet windows that move by noise only (some up, some down) do not count against it
+    jitter = np.where(e0 > 1, 1.5, np.exp(0.2 * (-1.0) ** np.arange(N)))
+    dec, c = go(c=[entry("actuator_saturation", jitter, e0=e0), entry("armature", half, e0=e0)])
+    assert dec["best_effect"] == "actuator_saturation" and c[0]["localized"]["p_quiet_worse"] >= 0.05
+    # one gross window (one drift event of a car, rc_car-3-019) is evidence too: the sign-flip p
+    # over all windows stays near 1/2 whatever happens there, so the gross window and the quiet
+    # ones are judged apart; a wild competitor (+-5 in log ratio per window) does not pass
     e1 = _few_window_case(k=1)
-    f1 = 0.9 * e1
+    f1 = e1 * np.exp(0.1 * (-1.0) ** np.arange(N))  # quiet windows: noise, no net change
     f1[e1 > 1] = 1.5
     wild = e1 * np.exp(5.0 * (-1.0) ** np.arange(N))
 
@@ -280,10 +284,11 @@ def test_localized_evidence_names_an_effect_the_family_test_cannot_reach():
         return decide(c, [], None, e1, None, FLOOR, float(e1.mean()), cfg, BOX), c
 
     dec, c = one(DiagnoseConfig())
-    assert c[0]["p_value"] < 0.05 and c[0]["p_adjusted"] > DiagnoseConfig().alpha
-    assert dec["best_effect"] == "none" and "evidence" not in c[0]
-    dec, c = one(DiagnoseConfig(localized_min_windows=1))
+    assert c[0]["p_adjusted"] > DiagnoseConfig().alpha
     assert dec["best_effect"] == "actuator_saturation" and c[0]["evidence"] == "localized"
+    assert c[0]["localized"]["k"] == 1
+    dec, c = one(DiagnoseConfig(localized_min_windows=2))  # the previous rule's count
+    assert dec["best_effect"] == "none" and "evidence" not in c[0]
 
 
 def test_localized_evidence_never_overrides_the_family_test():
@@ -307,3 +312,41 @@ def test_alternatives_list_what_the_heldout_windows_cannot_separate():
     # nothing named, nothing listed
     assert run([entry("armature", E0 * 0.999)])["alternatives"] == []
 
+
+
+def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
+    """A per-dof effect splits the windows by the speed of its own dofs (weights: squared whitened
+    deviations from neutral), not by the speed of whatever joint moves most."""
+    from types import SimpleNamespace
+
+    from ddc.gap.diagnose import stability_weights, window_speeds
+
+    dims = ["qpos:hinge", "qpos:slider", "qvel:hinge", "qvel:slider"]
+    lay = SimpleNamespace(slices={"joint_viscous_damping": slice(3, 5), "body_mass": slice(0, 1)},
+                          index={"joint_viscous_damping": ["hinge", "slider"], "body_mass": ["pole"]},
+                          neutral=np.zeros(5))
+    theta = np.array([0.0, 0.0, 0.0, 0.01, 3.0])
+    fr = SimpleNamespace(name="joint_viscous_damping", idx=np.array([3, 4]), theta=theta, sd=np.array([0.1, 0.3]))
+    w = stability_weights(lay, fr, dims)
+    assert w["qvel:slider"] == pytest.approx(100.0 / (100.0 + 0.01))  # z^2: 100 vs 0.01
+    assert sum(w.values()) == pytest.approx(1.0)
+    # an sd that could not be estimated leaves its dof out; an effect of another kind has no weights
+    assert set(stability_weights(lay, SimpleNamespace(**{**vars(fr), "sd": np.array([0.1, np.nan])}), dims)) == {
+        "qvel:hinge"}
+    assert stability_weights(lay, SimpleNamespace(**{**vars(fr), "name": "body_mass", "idx": np.array([0])}),
+                             dims) == {}
+    # windows where the hinge swings fast and the slider crawls, and the other way round
+    rng = np.random.default_rng(0)
+    n, T = 6, 10
+    y = np.zeros((n, T, 4))
+    hinge = np.array([5.0, 4.0, 3.0, 0.5, 0.4, 0.3])
+    slider = np.array([0.1, 0.2, 0.3, 1.0, 2.0, 2.5])
+    y[:, :, 2] = hinge[:, None] * rng.choice([-1.0, 1.0], (n, T))
+    y[:, :, 3] = slider[:, None] * rng.choice([-1.0, 1.0], (n, T))
+    mask = np.ones_like(y)
+    sig = np.ones(4)
+    plain = window_speeds(y, mask, dims, sig)
+    np.testing.assert_allclose(plain, np.sqrt((hinge ** 2 + slider ** 2) / 2))
+    np.testing.assert_allclose(window_speeds(y, mask, dims, sig, {"qvel:slider": 1.0}), slider)
+    assert list(np.argsort(plain)[:3]) == [3, 4, 5]  # the hinge decides the plain split ...
+    assert list(np.argsort(window_speeds(y, mask, dims, sig, w))[:3]) == [0, 1, 2]  # ... the slider this one
