@@ -1104,8 +1104,9 @@ def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
-#: effects whose parameters act each on one dof: the stability split weighs those dofs' speeds
-PER_DOF_EFFECTS = ("joint_coulomb_friction", "joint_viscous_damping", "armature")
+#: effects whose parameters act each on one dof (``Effect.per == "dof"`` in the library): the
+#: stability split weighs those dofs' speeds
+PER_DOF_EFFECTS = tuple(n for n, e in EFFECTS.items() if e.per == "dof")
 
 
 def stability_weights(lay, fr: FitResult, dims) -> dict:
@@ -1148,8 +1149,7 @@ def window_speeds(y, mask, dims, sig, weights: dict | None = None) -> np.ndarray
     mk = mask[:, :, vc]
     if not weights:
         return np.sqrt(np.sum(v * v * mk, axis=(1, 2)) / np.maximum(mk.sum(axis=(1, 2)), 1))
-    names = [d for d in dims if d.startswith("qvel:")]
-    wv = np.array([weights.get(n, 0.0) for n in names])
+    wv = np.array([weights.get(d, 0.0) for d, is_v in zip(dims, vc) if is_v])
     per = np.sum(v * v * mk, axis=1) / np.maximum(mk.sum(axis=1), 1)  # [n, nyv]
     return np.sqrt(per @ wv)
 

@@ -313,7 +313,6 @@ def test_alternatives_list_what_the_heldout_windows_cannot_separate():
     assert run([entry("armature", E0 * 0.999)])["alternatives"] == []
 
 
-
 def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
     """A per-dof effect splits the windows by the speed of its own dofs (weights: squared whitened
     deviations from neutral), not by the speed of whatever joint moves most."""
