@@ -484,7 +484,7 @@ def main(argv=None) -> int:
     m = meta()
     md = markdown(results, m) if have_croc else f"crocoddyl unavailable: {results.get('error')}"
     results.update(m)
-    from experiments.rddp_common import jsonable
+    from ddc._json import jsonable
 
     (out / "results.json").write_text(json.dumps(jsonable(results), indent=1))
     (out / "table.md").write_text(md + "\n")

@@ -39,6 +39,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ddc._json import jsonable
 from ddc._paths import ASSETS
 from ddc.gap import plant as P
 
@@ -230,7 +231,7 @@ def run(out, *, quick: bool = False, cases=None, window_s: float = 0.3, long_win
         res["machine"]["jax_backend"] = jax.default_backend()
     except Exception:  # pragma: no cover
         pass
-    (out / "results.json").write_text(json.dumps(P._jsonable(res), indent=1))
+    (out / "results.json").write_text(json.dumps(jsonable(res), indent=1))
     (out / "results.md").write_text(markdown(res))
     return res
 

@@ -592,6 +592,90 @@ def _history_arrays(h):
     return {k: np.asarray(v, dtype=float if k != "step" else np.int64) for k, v in h.items()}
 
 
+class _TrainSetup(NamedTuple):
+    """What :func:`train` and ``ddc.parallel.train_data_parallel`` share before their first step."""
+    params: PyTree  # {"net", "norm"}
+    key: Array  # batch-sampling key (the init key already split off)
+    Xw: np.ndarray  # training windows [M, L+1, nx]
+    Uw: np.ndarray  # [M, L, nu]
+    Xv: np.ndarray  # validation windows (at most max_eval_windows)
+    Uv: np.ndarray
+
+
+def _train_setup(model, dataset, cfg, key, init_params) -> _TrainSetup:
+    """Validate the arguments of a training call; split the dataset, cut the windows, pick the
+    validation subset and build the initial params (``init_params`` checked against the model)."""
+    _check_model(model)
+    if not isinstance(dataset, TransitionDataset):
+        raise ValueError(f"dataset must be a TransitionDataset, got {type(dataset).__name__}")
+    if not isinstance(cfg, TrainConfig):
+        raise ValueError(f"config must be a TrainConfig, got {type(cfg).__name__}")
+    if dataset.nx != model.nx or dataset.nu != model.nu:
+        raise ValueError(f"dataset has nx={dataset.nx}, nu={dataset.nu} but model has nx={model.nx}, nu={model.nu}")
+    key = _raw_key(jax.random.PRNGKey(0) if key is None else key)
+    k_init, key = jax.random.split(key)
+
+    train_ds, val_ds = dataset.split(cfg.val_fraction, cfg.split_seed)
+    L = cfg.warmup + cfg.horizon
+    try:
+        Xw, Uw = train_ds.windows(L, cfg.stride)
+        Xv, Uv = val_ds.windows(L, cfg.stride) if val_ds is not None else (Xw, Uw)
+    except ValueError as e:
+        raise ValueError(f"config.warmup + config.horizon = {L} transitions per window: {e}") from None
+    if Xv.shape[0] > cfg.max_eval_windows:
+        sel = np.sort(np.random.default_rng(cfg.split_seed + 1).choice(Xv.shape[0], cfg.max_eval_windows, replace=False))
+        Xv, Uv = Xv[sel], Uv[sel]
+
+    if init_params is None:
+        params = model.init(k_init, train_ds.stats())
+    else:
+        if not (isinstance(init_params, dict) and "net" in init_params and "norm" in init_params):
+            raise ValueError("init_params must be model params {'net': ..., 'norm': ...} (e.g. a TrainResult.params)")
+        norm = train_ds.stats() if cfg.refit_stats else _check_stats(init_params["norm"], model.nx, model.nu)
+        ref = model.init(k_init)["net"]
+        if jax.tree_util.tree_structure(ref) != jax.tree_util.tree_structure(init_params["net"]) or any(
+                np.shape(a) != np.shape(b) for a, b in zip(jax.tree_util.tree_leaves(ref),
+                                                          jax.tree_util.tree_leaves(init_params["net"]))):
+            raise ValueError("init_params['net'] does not match the model's parameter structure/shapes")
+        params = {"net": jax.tree_util.tree_map(jnp.asarray, init_params["net"]), "norm": norm}
+    return _TrainSetup(params, key, Xw, Uw, Xv, Uv)
+
+
+@dataclass
+class _Tracker:
+    """Host-side state between training chunks: history, best params, early stopping, status.
+    Shared by :func:`train` (which checkpoints these fields) and ``train_data_parallel``."""
+    best_net: PyTree
+    best_val: float = math.inf
+    best_step: int = 0
+    bad: int = 0
+    status: int = int(Status.MAX_ITER)
+    done: bool = False
+    hist: dict = dataclasses.field(default_factory=lambda: {"step": [], "train_loss": [], "val_loss": [], "lr": []})
+
+    def record(self, cfg: TrainConfig, step: int, net, train_loss: float, val: float, lr: float) -> None:
+        """One finished chunk: append the history; keep the best params; stop on a non-finite
+        validation loss, ``patience`` chunks without a ``min_delta`` improvement, or the step budget."""
+        for k, v in (("step", step), ("train_loss", train_loss), ("val_loss", val), ("lr", lr)):
+            self.hist[k].append(v)
+        if val < self.best_val - cfg.min_delta:
+            self.best_net, self.best_val, self.best_step, self.bad = net, val, step, 0
+        else:
+            self.bad += 1
+        if not math.isfinite(val):
+            self.status, self.done = int(Status.NONFINITE), True
+        elif cfg.patience and self.bad >= cfg.patience:
+            self.status, self.done = int(Status.CONVERGED), True
+        elif step >= cfg.total_steps:
+            self.status, self.done = int(Status.MAX_ITER), True
+
+    def result(self, cfg: TrainConfig, net, norm, step: int) -> TrainResult:
+        return TrainResult(params={"net": self.best_net, "norm": norm}, last_params={"net": net, "norm": norm},
+                           history=_history_arrays(self.hist), best_val=float(self.best_val),
+                           best_step=int(self.best_step), status=int(self.status), steps_done=int(step),
+                           finished=bool(self.done or step >= cfg.total_steps))
+
+
 def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig(), key: Array | None = None, *,
           init_params: PyTree | None = None, checkpoint_path: str | os.PathLike | None = None,
           max_chunks: int | None = None) -> TrainResult:
@@ -618,51 +702,18 @@ def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig()
       max_chunks: run at most this many chunks in this call (time-sliced jobs); the result then has
         ``finished=False`` and the next call with the same ``checkpoint_path`` continues.
     """
-    _check_model(model)
-    if not isinstance(dataset, TransitionDataset):
-        raise ValueError(f"dataset must be a TransitionDataset, got {type(dataset).__name__}")
-    if not isinstance(config, TrainConfig):
-        raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
-    if dataset.nx != model.nx or dataset.nu != model.nu:
-        raise ValueError(f"dataset has nx={dataset.nx}, nu={dataset.nu} but model has nx={model.nx}, nu={model.nu}")
     if max_chunks is not None:
         check_positive_int("max_chunks", max_chunks)
     cfg = config
-    key = _raw_key(jax.random.PRNGKey(0) if key is None else key)
-    k_init, key = jax.random.split(key)
-
-    train_ds, val_ds = dataset.split(cfg.val_fraction, cfg.split_seed)
-    L = cfg.warmup + cfg.horizon
-    try:
-        Xw, Uw = train_ds.windows(L, cfg.stride)
-        Xv, Uv = val_ds.windows(L, cfg.stride) if val_ds is not None else (Xw, Uw)
-    except ValueError as e:
-        raise ValueError(f"config.warmup + config.horizon = {L} transitions per window: {e}") from None
-    if Xv.shape[0] > cfg.max_eval_windows:
-        sel = np.sort(np.random.default_rng(cfg.split_seed + 1).choice(Xv.shape[0], cfg.max_eval_windows, replace=False))
-        Xv, Uv = Xv[sel], Uv[sel]
-    Xw, Uw, Xv, Uv = (jnp.asarray(a) for a in (Xw, Uw, Xv, Uv))
-
-    if init_params is None:
-        params = model.init(k_init, train_ds.stats())
-    else:
-        if not (isinstance(init_params, dict) and "net" in init_params and "norm" in init_params):
-            raise ValueError("init_params must be model params {'net': ..., 'norm': ...} (e.g. a TrainResult.params)")
-        norm = train_ds.stats() if cfg.refit_stats else _check_stats(init_params["norm"], model.nx, model.nu)
-        ref = model.init(k_init)["net"]
-        if jax.tree_util.tree_structure(ref) != jax.tree_util.tree_structure(init_params["net"]) or any(
-                np.shape(a) != np.shape(b) for a, b in zip(jax.tree_util.tree_leaves(ref),
-                                                          jax.tree_util.tree_leaves(init_params["net"]))):
-            raise ValueError("init_params['net'] does not match the model's parameter structure/shapes")
-        params = {"net": jax.tree_util.tree_map(jnp.asarray, init_params["net"]), "norm": norm}
+    setup = _train_setup(model, dataset, cfg, key, init_params)
+    params, key = setup.params, setup.key
+    Xw, Uw, Xv, Uv = (jnp.asarray(a) for a in setup[2:])
 
     opt, lr_fn = _make_optimizer(cfg)
     net, norm = params["net"], params["norm"]
     opt_state = opt.init(net)
     step = 0
-    best_net, best_val, best_step, bad = net, math.inf, 0, 0
-    hist = {"step": [], "train_loss": [], "val_loss": [], "lr": []}
-    status, done = int(Status.MAX_ITER), False
+    tr = _Tracker(best_net=net)
     meta = _ckpt_meta(model, cfg, Xw.shape[0])
 
     if checkpoint_path is not None and os.path.exists(checkpoint_path):
@@ -680,22 +731,22 @@ def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig()
             return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(g) for g in got])
 
         net = restore(net, ck["net"])
-        best_net = restore(net, ck["best_net"])
         norm = restore(norm, ck["norm"])
         opt_state = restore(opt_state, ck["opt_state"])
         key = jnp.asarray(ck["key"])
-        step, best_val, best_step, bad = int(ck["step"]), float(ck["best_val"]), int(ck["best_step"]), int(ck["bad"])
-        status, done = int(ck["status"]), bool(ck["done"])
-        hist = {k: list(np.asarray(v)) for k, v in ck["history"].items()}
+        step = int(ck["step"])
+        tr = _Tracker(best_net=restore(net, ck["best_net"]), best_val=float(ck["best_val"]),
+                      best_step=int(ck["best_step"]), bad=int(ck["bad"]), status=int(ck["status"]),
+                      done=bool(ck["done"]), hist={k: list(np.asarray(v)) for k, v in ck["history"].items()})
 
     def save_ckpt():
         if checkpoint_path is None:
             return
         nn.save(checkpoint_path, {
-            "net": net, "best_net": best_net, "norm": norm, "opt_state": opt_state, "key": key,
-            "step": np.int64(step), "best_val": np.float64(best_val), "best_step": np.int64(best_step),
-            "bad": np.int64(bad), "status": np.int64(status), "done": np.bool_(done),
-            "history": _history_arrays(hist)}, metadata=meta)
+            "net": net, "best_net": tr.best_net, "norm": norm, "opt_state": opt_state, "key": key,
+            "step": np.int64(step), "best_val": np.float64(tr.best_val), "best_step": np.int64(tr.best_step),
+            "bad": np.int64(tr.bad), "status": np.int64(tr.status), "done": np.bool_(tr.done),
+            "history": _history_arrays(tr.hist)}, metadata=meta)
 
     from tqdm.auto import tqdm
     # Host-only options must not be part of the jit cache key (changing them must not recompile).
@@ -705,9 +756,9 @@ def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig()
     l2 = jnp.asarray(cfg.l2, dtype=jnp.result_type(float))
     chunk0 = step // cfg.chunk_size
     n_run = 0
-    with tqdm(total=cfg.n_chunks, initial=chunk0, disable=not cfg.progress or done, desc="train",
+    with tqdm(total=cfg.n_chunks, initial=chunk0, disable=not cfg.progress or tr.done, desc="train",
               leave=False) as bar:
-        while not done and step < cfg.total_steps:
+        while not tr.done and step < cfg.total_steps:
             if max_chunks is not None and n_run >= max_chunks:
                 break
             lr_now = float(lr_fn(step))
@@ -715,34 +766,17 @@ def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig()
             losses = np.asarray(losses)
             n_run += 1
             if not np.all(np.isfinite(losses)):
-                status, done = int(Status.NONFINITE), True  # keep the last finite params
+                tr.status, tr.done = int(Status.NONFINITE), True  # keep the last finite params
                 save_ckpt()
                 break
             net, opt_state, key = net_new, st_new, key_new
             step += cfg.chunk_size
             val = float(_eval_loss(model, cfg.warmup, {"net": net, "norm": norm}, Xv, Uv))
-            hist["step"].append(step)
-            hist["train_loss"].append(float(losses.mean()))
-            hist["val_loss"].append(val)
-            hist["lr"].append(lr_now)
-            if val < best_val - cfg.min_delta:
-                best_net, best_val, best_step, bad = net, val, step, 0
-            else:
-                bad += 1
-            if not math.isfinite(val):
-                status, done = int(Status.NONFINITE), True
-            elif cfg.patience and bad >= cfg.patience:
-                status, done = int(Status.CONVERGED), True
-            elif step >= cfg.total_steps:
-                status, done = int(Status.MAX_ITER), True
+            tr.record(cfg, step, net, float(losses.mean()), val, lr_now)
             save_ckpt()
             bar.update(1)
-            bar.set_postfix(train=f"{hist['train_loss'][-1]:.3g}", val=f"{val:.3g}")
-
-    finished = done or step >= cfg.total_steps
-    return TrainResult(params={"net": best_net, "norm": norm}, last_params={"net": net, "norm": norm},
-                       history=_history_arrays(hist), best_val=float(best_val), best_step=int(best_step),
-                       status=int(status), steps_done=int(step), finished=bool(finished))
+            bar.set_postfix(train=f"{tr.hist['train_loss'][-1]:.3g}", val=f"{val:.3g}")
+    return tr.result(cfg, net, norm, step)
 
 
 # =========================================================================== evaluation

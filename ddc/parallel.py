@@ -51,7 +51,6 @@ replicated (a device-side copy, never a host one); choose ``B`` a multiple of ``
 """
 from __future__ import annotations
 
-import math
 import os
 from functools import partial
 from typing import Any, Callable, Sequence
@@ -768,38 +767,12 @@ def train_data_parallel(model, dataset, config=None, key=None, *, init_params: P
     from ddc import models
     if config is None:
         config = models.TrainConfig()
-    models._check_model(model)
-    if not isinstance(dataset, models.TransitionDataset):
-        raise ValueError(f"dataset must be a TransitionDataset, got {type(dataset).__name__}")
-    if not isinstance(config, models.TrainConfig):
-        raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
-    if dataset.nx != model.nx or dataset.nu != model.nu:
-        raise ValueError(f"dataset has nx={dataset.nx}, nu={dataset.nu} but model has nx={model.nx}, nu={model.nu}")
+    cfg = config
+    params, key, Xw, Uw, Xv, Uv = models._train_setup(model, dataset, cfg, key, init_params)
     m = _mesh(mesh, axis)
     n = int(m.shape[axis])
-    cfg = config
     if cfg.batch_size % n:
         raise ValueError(f"config.batch_size={cfg.batch_size} must be a multiple of the {n} device(s) of the mesh")
-    key = models._raw_key(jax.random.PRNGKey(0) if key is None else key)
-    k_init, key = jax.random.split(key)
-    train_ds, val_ds = dataset.split(cfg.val_fraction, cfg.split_seed)
-    L = cfg.warmup + cfg.horizon
-    try:
-        Xw, Uw = train_ds.windows(L, cfg.stride)
-        Xv, Uv = val_ds.windows(L, cfg.stride) if val_ds is not None else (Xw, Uw)
-    except ValueError as e:
-        raise ValueError(f"config.warmup + config.horizon = {L} transitions per window: {e}") from None
-    if Xv.shape[0] > cfg.max_eval_windows:
-        sel = np.sort(np.random.default_rng(cfg.split_seed + 1).choice(Xv.shape[0], cfg.max_eval_windows,
-                                                                       replace=False))
-        Xv, Uv = Xv[sel], Uv[sel]
-    if init_params is None:
-        params = model.init(k_init, train_ds.stats())
-    else:
-        if not (isinstance(init_params, dict) and "net" in init_params and "norm" in init_params):
-            raise ValueError("init_params must be model params {'net': ..., 'norm': ...} (e.g. a TrainResult.params)")
-        norm0 = train_ds.stats() if cfg.refit_stats else models._check_stats(init_params["norm"], model.nx, model.nu)
-        params = {"net": jax.tree_util.tree_map(jnp.asarray, init_params["net"]), "norm": norm0}
     opt, lr_fn = models._make_optimizer(cfg)
     b = cfg.batch_size // n
     M = int(Xw.shape[0])
@@ -834,40 +807,22 @@ def train_data_parallel(model, dataset, config=None, key=None, *, init_params: P
     Xw, Uw, Xv, Uv = rep((jnp.asarray(Xw), jnp.asarray(Uw), jnp.asarray(Xv), jnp.asarray(Uv)))
     l2 = rep(jnp.asarray(cfg.l2, dtype=jnp.result_type(float)))
     step = 0
-    best_net, best_val, best_step, bad = net, math.inf, 0, 0
-    hist = {"step": [], "train_loss": [], "val_loss": [], "lr": []}
-    status, done = int(Status.MAX_ITER), False
+    tr = models._Tracker(best_net=net)
     with tqdm(total=cfg.n_chunks, disable=not cfg.progress, desc=f"train x{n}", leave=False) as bar:
-        while not done and step < cfg.total_steps:
+        while not tr.done and step < cfg.total_steps:
             lr_now = float(lr_fn(step))
             net_new, st_new, key_new, losses = run_chunk(l2, net, norm, opt_state, key, Xw, Uw)
             losses = np.asarray(losses)
             if not np.all(np.isfinite(losses)):
-                status, done = int(Status.NONFINITE), True
+                tr.status, tr.done = int(Status.NONFINITE), True
                 break
             net, opt_state, key = net_new, st_new, key_new
             step += cfg.chunk_size
             val = float(eval_loss({"net": net, "norm": norm}, Xv, Uv))
-            hist["step"].append(step)
-            hist["train_loss"].append(float(losses.mean()))
-            hist["val_loss"].append(val)
-            hist["lr"].append(lr_now)
-            if val < best_val - cfg.min_delta:
-                best_net, best_val, best_step, bad = net, val, step, 0
-            else:
-                bad += 1
-            if not math.isfinite(val):
-                status, done = int(Status.NONFINITE), True
-            elif cfg.patience and bad >= cfg.patience:
-                status, done = int(Status.CONVERGED), True
-            elif step >= cfg.total_steps:
-                status, done = int(Status.MAX_ITER), True
+            tr.record(cfg, step, net, float(losses.mean()), val, lr_now)
             bar.update(1)
-            bar.set_postfix(train=f"{hist['train_loss'][-1]:.3g}", val=f"{val:.3g}")
-    h = {k: np.asarray(v, dtype=float if k != "step" else np.int64) for k, v in hist.items()}
-    return models.TrainResult(params={"net": best_net, "norm": norm}, last_params={"net": net, "norm": norm},
-                              history=h, best_val=float(best_val), best_step=int(best_step), status=int(status),
-                              steps_done=int(step), finished=bool(done or step >= cfg.total_steps))
+            bar.set_postfix(train=f"{tr.hist['train_loss'][-1]:.3g}", val=f"{val:.3g}")
+    return tr.result(cfg, net, norm, step)
 
 
 # =========================================================================== several hosts

@@ -38,7 +38,7 @@ import numpy as np
 
 from ddc._paths import git_commit
 from ddc.gap import realdata as R
-from ddc.gap.plant import _jsonable  # the package's JSON sanitizer; unknown objects -> str at dump
+from ddc._json import jsonable  # the package's JSON sanitizer; unknown objects -> str at dump
 
 
 def _get(o, *ks, default=None):
@@ -61,7 +61,7 @@ def _summarize(result, n_top: int = 4) -> dict:
             continue
         if _get(r, "status", default="fitted") != "fitted":
             continue
-        rows.append({k: _jsonable(_get(r, k)) for k in ("effect", "params", "params_ci", "shrink", "shrink_ci",
+        rows.append({k: jsonable(_get(r, k)) for k in ("effect", "params", "params_ci", "shrink", "shrink_ci",
                                                          "p_value", "significant", "score", "warnings")
                      if _get(r, k) is not None})
     best = _get(result, "best_effect")
@@ -164,7 +164,7 @@ def run(out, *, quick: bool = False, options: dict | None = None, only=None) -> 
             s[field] = _fitted(s, eff, tgt) if "ranking" in s else None
         s["options"] = {**options, **opts}
         (out / name).mkdir(parents=True, exist_ok=True)
-        (out / name / "summary.json").write_text(json.dumps(_jsonable(s), indent=1, default=str))
+        (out / name / "summary.json").write_text(json.dumps(jsonable(s), indent=1, default=str))
     return report(out, quick=quick, options=options)
 
 
@@ -184,7 +184,7 @@ def report(out, *, quick: bool = False, options: dict | None = None) -> dict:
     res["versions"] = {"python": sys.version.split()[0], "jax": jax.__version__, "mujoco": mujoco.__version__,
                        "numpy": np.__version__}
     res["machine"] = {"node": platform.node(), "cpu_count": os.cpu_count(), "backend": jax.default_backend()}
-    (out / "results.json").write_text(json.dumps(_jsonable(res), indent=1, default=str))
+    (out / "results.json").write_text(json.dumps(jsonable(res), indent=1, default=str))
     (out / "results.md").write_text(markdown(res))
     return res
 

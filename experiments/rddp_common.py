@@ -32,11 +32,11 @@ import os
 import platform
 import sys
 import time
-from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ddc._json import jsonable
 from ddc._paths import ROOT
 
 RESULTS = ROOT / "experiments" / "results"
@@ -116,30 +116,6 @@ def metadata() -> dict:
                "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()],
                "x64": bool(jax.config.jax_enable_x64)}
     return {"versions": vers, "machine": machine, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
-
-
-def jsonable(o):
-    """Recursively convert numpy/jax scalars and arrays, dataclasses and tuples to JSON types."""
-    if is_dataclass(o) and not isinstance(o, type):
-        return jsonable(asdict(o))
-    if hasattr(o, "_asdict"):
-        return jsonable(o._asdict())
-    if isinstance(o, dict):
-        return {str(k): jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [jsonable(v) for v in o]
-    if isinstance(o, (bool, np.bool_)):
-        return bool(o)
-    if isinstance(o, (int, np.integer)):
-        return int(o)
-    if isinstance(o, (float, np.floating)):
-        v = float(o)
-        return v if np.isfinite(v) else None
-    if hasattr(o, "shape") and hasattr(o, "dtype"):
-        return jsonable(np.asarray(o).tolist())
-    if callable(o):
-        return getattr(o, "__name__", repr(o))
-    return o
 
 
 def write_results(out, name: str, payload: dict, *, docs: bool = True) -> Path:

@@ -9,8 +9,8 @@ Pipeline (``ddc gap benchmark --systems pendulum,cartpole --cases N --seed S --o
    scale with the system (actuator force, joint inertia, body mass; see ``_sample_effect``).
 2. **Generate.** :class:`ddc.gap.plant.Plant` simulates the case (MuJoCo C, finer step, tight
    solver, encoder quantization and noise) under a random smooth excitation. It writes
-   ``DIR/cases/<id>/log.npz`` and ``case.json`` (the nominal model path and the log paths: the
-   only inputs the diagnosis gets) and the ground truth into ``DIR/labels.json``, which the
+   ``DIR/cases/<id>/log.npz`` and ``case.json`` (the nominal model path and the log paths, relative
+   to the case folder, :func:`load_case`: the only inputs the diagnosis gets) and the ground truth into ``DIR/labels.json``, which the
    diagnosis never reads.
 3. **Diagnose.** ``ddc.gap.diagnose(model, logs)`` per case; its answer is reduced to a
    :class:`Prediction` (``DIR/predictions/<id>.json``). Cases already there are skipped, so an
@@ -59,6 +59,7 @@ from typing import Any, Callable, Mapping, Sequence
 import mujoco
 import numpy as np
 
+from ddc._json import finite_or_nan, jsonable
 from ddc._paths import ASSETS, ROOT
 from ddc.gap import plant as P
 
@@ -605,7 +606,8 @@ def generate_case(spec: CaseSpec, out: Path, config: P.PlantConfig = P.PlantConf
     run = plant.run(N, q0, np.zeros(m.nv), u_ff=u_ff, controller=controller, rng=rng)
     cdir = out / "cases" / spec.case_id
     log_path = P.save_log(cdir / "log.npz", run.log)
-    case = {"case_id": spec.case_id, "system": spec.system, "model": str(xml), "logs": [str(log_path)],
+    # log paths relative to the case folder (load_case resolves them), so a results folder can move
+    case = {"case_id": spec.case_id, "system": spec.system, "model": str(xml), "logs": [log_path.name],
             "log_dt": system.log_dt, "mapping": _unit_mapping(m, run.log)}
     (cdir / "case.json").write_text(json.dumps(case, indent=1))
     labels = {"case_id": spec.case_id, "system": spec.system, "kind": spec.kind, "seed": spec.seed,
@@ -659,6 +661,11 @@ class Prediction:
 
     @classmethod
     def from_dict(cls, d):
+        d = dict(d)  # JSON has no NaN: a non-finite number was written as null (ddc._json)
+        if "wall_s" in d:
+            d["wall_s"] = finite_or_nan(d["wall_s"])
+        if d.get("shrink"):
+            d["shrink"] = {k: finite_or_nan(v) for k, v in d["shrink"].items()}
         return cls(**{k: d[k] for k in ("ranking", "verdict", "fitted", "shrink", "wall_s", "error", "raw_summary", "best",
                                         "alternatives") if k in d})
 
@@ -745,7 +752,7 @@ def _jsonable_small(x):
         json.dumps(x)
         return x
     except TypeError:
-        return json.loads(json.dumps(P._jsonable(x), default=str))
+        return json.loads(json.dumps(jsonable(x), default=str))
 
 
 def _label_target(eff: Mapping) -> str | None:
@@ -1067,6 +1074,21 @@ def resolve_asset_path(path) -> str:
     return str(alt) if alt.exists() else str(p)
 
 
+def load_case(case_dir) -> dict:
+    """``case_dir/case.json`` with its paths resolved: the model by :func:`resolve_asset_path`, each
+    log relative to ``case_dir``. A legacy absolute log path (cases written before logs were stored
+    relative) is replaced by the case folder's file of the same name whenever that exists, so a copied
+    or moved case never reads a stale log left at the place it was generated."""
+    case_dir = Path(case_dir)
+    case = json.loads((case_dir / "case.json").read_text())
+    logs = []
+    for p in case["logs"]:
+        p = Path(p)
+        here = case_dir / (p.name if p.is_absolute() else p)
+        logs.append(str(here if (here.exists() or not p.is_absolute()) else p))
+    return {**case, "model": resolve_asset_path(case["model"]), "logs": logs}
+
+
 def default_diagnose(case: Mapping, out_dir: Path, options: Mapping):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
     ``diagnosis.json`` and ``heldout_errors.npz`` next to the case. ``options``: ``DiagnoseConfig`` fields."""
@@ -1184,14 +1206,14 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
             data = _redecide(dd, **dict(redecide_overrides or {}))
             Diagnosis(data=data).write(dd, html=False)  # the diagnosis' own writer (no arrays: npz kept)
             pred = to_prediction(data)
-            pred.wall_s = float(old["wall_s"]) if old.get("wall_s") is not None else float("nan")
-            pp.write_text(json.dumps(P._jsonable(pred.to_dict()), indent=1, default=str))
+            pred.wall_s = finite_or_nan(old.get("wall_s"))
+            pp.write_text(json.dumps(jsonable(pred.to_dict()), indent=1, default=str))
     if shard is not None:  # by position in the plan, so a shard's share never depends on timing
         mine = {s.case_id for s in specs[shard[0]::shard[1]]}
         pending = [s for s in pending if s.case_id in mine]
     it = tqdm(pending, desc="diagnose", disable=not progress) if tqdm else pending
     for s in it:
-        case = json.loads((out / "cases" / s.case_id / "case.json").read_text())
+        case = load_case(out / "cases" / s.case_id)
         t0 = time.time()
         try:
             raw = diagnose(case, out / "cases" / s.case_id / "diagnosis", opts)
@@ -1201,12 +1223,12 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
 
             pred = Prediction([], "unexplained", error=f"{type(e).__name__}: {e}\n{traceback.format_exc()[-2000:]}")
         pred.wall_s = time.time() - t0
-        (pred_dir / f"{s.case_id}.json").write_text(json.dumps(P._jsonable(pred.to_dict()), indent=1, default=str))
+        (pred_dir / f"{s.case_id}.json").write_text(json.dumps(jsonable(pred.to_dict()), indent=1, default=str))
     preds = {s.case_id: Prediction.from_dict(json.loads((pred_dir / f"{s.case_id}.json").read_text()))
              for s in specs if (pred_dir / f"{s.case_id}.json").exists()}
     res = score({s.case_id: labels[s.case_id] for s in specs}, preds)
     res["meta"] = meta
-    (out / "results.json").write_text(json.dumps(P._jsonable(res), indent=1))
+    (out / "results.json").write_text(json.dumps(jsonable(res), indent=1))
     (out / "confusion.json").write_text(json.dumps(res["confusion"], indent=1))
     plot_confusion(res["confusion"], out / "confusion.png")
     (out / "results.md").write_text(markdown(res, meta))
@@ -1290,7 +1312,7 @@ def main(args=None) -> int:
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:
-        print(json.dumps(P._jsonable(res["meta"]), indent=1))
+        print(json.dumps(jsonable(res["meta"]), indent=1))
     return 0
 
 

@@ -137,6 +137,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from ddc._json import jsonable
 from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, build_layout
@@ -733,7 +734,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         th = fits[best["effect"]].theta
         ob = one_step(plant, ds, th)
         arrays["signature"] = _signature(m, ds, onestep, ob)
-    diag = Diagnosis(data=_clean(data), arrays=arrays)
+    diag = Diagnosis(data=jsonable(data), arrays=arrays)
     if out is not None:
         diag.write(out)
     return diag
@@ -1234,7 +1235,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None
-    return _clean(data)
+    return jsonable(data)
 
 
 def _neutral_of(name: str, lo: float, hi: float) -> float:
@@ -1360,21 +1361,3 @@ def _entry(fr: FitResult, lay, e0, e1, err2_1, err2_0, mask, ds, rng, extra) -> 
                  "time_s": fr.time_s, "windows": fr.n_windows, "simex": fr.simex}}
     r.update(extra)
     return r
-
-
-def _clean(x):
-    """JSON-safe: numpy → python, non-finite floats → None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    return x

@@ -78,6 +78,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from ddc._checks import check_choice, check_positive_int
+from ddc._json import jsonable
 
 LIBRARY_EFFECTS = (
     "joint_coulomb_friction", "joint_viscous_damping", "armature", "ground_friction",
@@ -716,23 +717,11 @@ def save_log(path, log: Mapping) -> Path:
     return path
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
-
-
 def save_labels(path, labels: Mapping) -> Path:
     """Write the ground-truth labels JSON (a file the diagnosis never reads)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(labels), indent=1))
+    path.write_text(json.dumps(jsonable(labels), indent=1))
     return path
 
 

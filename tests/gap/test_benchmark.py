@@ -105,7 +105,8 @@ def test_generated_case_keeps_labels_out_of_the_diagnosis_inputs(tmp_path):
         blob = json.dumps(case)
         for e in P.ALL_EFFECTS:
             assert e not in blob
-        z = np.load(case["logs"][0], allow_pickle=False)
+        assert case["logs"] == ["log.npz"]  # relative to the case folder: results folders can move
+        z = np.load(B.load_case(g.case_dir)["logs"][0], allow_pickle=False)
         assert set(z.files) == set(P.LOG_KEYS)
         assert z["qpos"].shape[0] == 201 and np.all(np.isfinite(z["qpos"]))
         assert not (g.case_dir / "labels.json").exists()
@@ -117,6 +118,29 @@ def test_generated_case_keeps_labels_out_of_the_diagnosis_inputs(tmp_path):
     g2 = B.generate_case(specs[0], tmp_path / "again", duration=2.0)
     np.testing.assert_array_equal(np.load(g2.case_dir / "log.npz")["qpos"],
                                   np.load(tmp_path / "cases" / specs[0].case_id / "log.npz")["qpos"])
+
+
+def test_load_case_reads_the_case_folders_own_log_after_a_move(tmp_path):
+    import shutil
+
+    spec = B.plan(["pendulum"], 1, 0)[0]
+    g = B.generate_case(spec, tmp_path / "a", duration=0.5)
+    # a legacy case.json (absolute log path), then the folder is copied and the original log replaced
+    case = json.loads((g.case_dir / "case.json").read_text())
+    case["logs"] = [str(g.case_dir / "log.npz")]
+    (g.case_dir / "case.json").write_text(json.dumps(case))
+    moved = tmp_path / "b" / spec.case_id
+    shutil.copytree(g.case_dir, moved)
+    (g.case_dir / "log.npz").write_bytes(b"stale")
+    assert B.load_case(moved)["logs"] == [str(moved / "log.npz")]
+    # a relative path resolves under the case folder wherever it is; a missing one fails where it is opened
+    case["logs"] = ["other.npz"]
+    (moved / "case.json").write_text(json.dumps(case))
+    assert B.load_case(moved)["logs"] == [str(moved / "other.npz")]
+    # an absolute path outside the case folder with no same-named file in it is kept
+    case["logs"] = [str(tmp_path / "elsewhere" / "x.npz")]
+    (moved / "case.json").write_text(json.dumps(case))
+    assert B.load_case(moved)["logs"] == case["logs"]
 
 
 def test_run_benchmark_resumes_and_writes_reports(tmp_path):

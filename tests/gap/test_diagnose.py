@@ -118,7 +118,7 @@ def test_stribeck_bursts_are_not_named_a_push(tmp_path):
     spec = [s for s in B.plan(["pendulum"], 20, 0) if s.case_id == "pendulum-0-003"][0]
     g = B.generate_case(spec, tmp_path)
     (tmp_path / "labels.json").write_text(json.dumps({spec.case_id: g.labels}))
-    case = json.loads((tmp_path / "cases" / spec.case_id / "case.json").read_text())
+    case = B.load_case(tmp_path / "cases" / spec.case_id)
     assert spec.kind == "not_in_library"
     ddir = tmp_path / "cases" / spec.case_id / "diagnosis"
     data = B.default_diagnose(case, ddir, {})
