@@ -140,7 +140,7 @@ import numpy as np
 from ddc._json import jsonable
 from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
-from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, build_layout
+from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, build_layout
 from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue, window_errors
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
@@ -1105,15 +1105,10 @@ def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 
-#: effects whose parameters act each on one dof (``Effect.per == "dof"`` in the library): the
-#: stability split weighs those dofs' speeds
-PER_DOF_EFFECTS = tuple(n for n, e in EFFECTS.items() if e.per == "dof")
-
-
 def stability_weights(lay, fr: FitResult, dims) -> dict:
     r"""Weights of the measured velocity channels in the stability split of ``fr``'s effect.
 
-    A per-dof effect (:data:`PER_DOF_EFFECTS`) is split by the speed of the dofs that carry it:
+    A per-dof effect (:data:`ddc.gap.effects.PER_DOF_EFFECTS`) is split by the speed of the dofs that carry it:
     the weight of dof ``j`` is :math:`z_j^2 = ((\theta_j - \theta_{0,j}) / sd_j)^2`, the squared
     whitened deviation of its fitted parameter from neutral (normalized to sum 1). A look-alike
     law shows in that dof's own speed (quadratic drag on a cart's slider, fitted as viscous

@@ -116,6 +116,8 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in [
            "unrelated to state and control", False),
 ]}
 EFFECT_NAMES = tuple(EFFECTS)
+#: effects with one parameter per hinge/slide dof (Coulomb, viscous, armature)
+PER_DOF_EFFECTS = tuple(n for n, e in EFFECTS.items() if e.per == "dof")
 
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
 
@@ -232,9 +234,8 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     add("armature", dof_names, ["kg" if s else "kg·m²" for s in slide], [0.0] * len(dof_sel),
         [-float(m.dof_armature[d]) for d in dof_sel], [float(2.0 * Md[d]) for d in dof_sel])
     add("ground_friction", ["scale"], ["1"], [1.0], [0.1], [4.0])
-    index.update({"joint_coulomb_friction": dof_names, "joint_viscous_damping": dof_names, "armature": dof_names,
-                  "ground_friction": ["all geoms"]})
-    for e in ("joint_coulomb_friction", "joint_viscous_damping", "armature"):
+    index.update({**{e: dof_names for e in PER_DOF_EFFECTS}, "ground_friction": ["all geoms"]})
+    for e in PER_DOF_EFFECTS:
         applicable[e] = (bool(dof_sel), "" if dof_sel else "no hinge/slide dofs")
     applicable["ground_friction"] = (bool(scales.get("contacts", False)),
                                      "" if scales.get("contacts", False) else "no contact in the nominal "
