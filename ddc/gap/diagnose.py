@@ -723,7 +723,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         "timing": timing,
         "versions": _versions(),
     }
+    # per coordinate: (noise_d / sig_d)^2 + propagated_d, whose mean over d is the scalar floor's
+    # target part plus (for equal sample counts) its propagated part
+    floor_dims = (ds.noise / ds.sig) ** 2 + d2 / ds.sig ** 2 / np.maximum(cnt, 1)
     arrays = {"err2_before": err2_0, "mask": w_ho.mask, "e_before": e0, "dims": ds.dims, "dt": ds.dt,
+              "floor_dims": floor_dims,
               "results": {r["effect"]: {"err2": r["_err2"], "e": r["_e"]} for r in singles + pairs},
               "blackbox_err2": None, "host": host, "ds": ds, "onestep": onestep, "plant": plant, "layout": lay,
               "fits": fits, "model": m, "heldout": ho, "train": tr}

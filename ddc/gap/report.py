@@ -323,6 +323,26 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
             cols[f"e_after:{k}"] = np.asarray(r["e"], float)
         if a.get("blackbox_e") is not None:
             cols["e_after:blackbox"] = np.asarray(a["blackbox_e"], float)
+        if a.get("err2_before") is not None and a.get("mask") is not None:
+            # the same errors per coordinate, ed[n, d] = mean over the window's samples of that
+            # coordinate: e[n] = sum_d ed[n, d] count[n, d] / sum_d count[n, d]. Stored so that a
+            # per-coordinate test can be derived later without refitting (not used by the decision)
+            count = np.asarray(a["mask"], float).sum(1)  # [N, ny]
+
+            def per_dim(err2):
+                return np.asarray(err2, float).sum(1) / np.maximum(count, 1)
+
+            cols["ed_count"] = count
+            cols["ed_before"] = per_dim(a["err2_before"])
+            for k, r in a["results"].items():
+                if r.get("err2") is not None:
+                    cols[f"ed_after:{k}"] = per_dim(r["err2"])
+            if a.get("blackbox_err2") is not None:
+                cols["ed_after:blackbox"] = per_dim(a["blackbox_err2"])
+            if a.get("floor_dims") is not None:
+                cols["floor_dims"] = np.asarray(a["floor_dims"], float)
+            if a.get("dims") is not None:
+                cols["dims"] = np.asarray([str(d) for d in a["dims"]])
         p = out / "heldout_errors.npz"
         np.savez(p, **cols)
         paths["heldout_errors"] = p

@@ -174,6 +174,15 @@ def test_cli_writes_json_and_html(tmp_path):
                                 seed=data["config"]["seed"])
     np.testing.assert_allclose(p_adj, [r["p_adjusted"] for r in fam], rtol=1e-12)
     np.testing.assert_allclose(p_raw, [r["p_value"] for r in fam], rtol=1e-12)
+    # per-coordinate errors: they weigh back to the per-window errors, and the per-coordinate floor
+    # to the scalar one (equal sample counts per coordinate here)
+    cnt = z["ed_count"]
+    assert z["ed_before"].shape == cnt.shape == (len(z["e_before"]), len(data["where"]["dims"]))
+    assert list(z["dims"]) == list(data["where"]["dims"])
+    for k in ["before"] + [f"after:{r['effect']}" for r in fam]:
+        e = z[f"e_{k}"]
+        np.testing.assert_allclose((z[f"ed_{k}"] * cnt).sum(1) / cnt.sum(1), e, rtol=1e-10)
+    np.testing.assert_allclose(z["floor_dims"].mean(), data["how_far"]["noise_floor"], rtol=1e-10)
     # and the decision itself is re-derived from those files without refitting
     from ddc.gap import redecide
 
