@@ -40,13 +40,9 @@ STAGES = ("build_s", "localize_s", "fit_singles_s", "fit_pairs_s", "blackbox_s",
 
 def _child(case_dir: str, out_dir: str) -> int:
     """The timed process: load the case, diagnose with the default config, write the report."""
-    from ddc import gap
     from ddc.gap import benchmark as B
 
-    case = B.load_case(case_dir)
-    logs = [gap.load_log(p, model=case["model"], mapping=case.get("mapping") or None) for p in case["logs"]]
-    diag = gap.diagnose(case["model"], logs, gap.DiagnoseConfig(progress=False))
-    diag.write(out_dir)
+    B.default_diagnose(B.load_case(case_dir), Path(out_dir), {}, html=True)
     return 0
 
 

@@ -705,9 +705,8 @@ def train(model, dataset: TransitionDataset, config: TrainConfig = TrainConfig()
     if max_chunks is not None:
         check_positive_int("max_chunks", max_chunks)
     cfg = config
-    setup = _train_setup(model, dataset, cfg, key, init_params)
-    params, key = setup.params, setup.key
-    Xw, Uw, Xv, Uv = (jnp.asarray(a) for a in setup[2:])
+    params, key, Xw, Uw, Xv, Uv = _train_setup(model, dataset, cfg, key, init_params)
+    Xw, Uw, Xv, Uv = (jnp.asarray(a) for a in (Xw, Uw, Xv, Uv))
 
     opt, lr_fn = _make_optimizer(cfg)
     net, norm = params["net"], params["norm"]

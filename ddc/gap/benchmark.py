@@ -1089,16 +1089,17 @@ def load_case(case_dir) -> dict:
     return {**case, "model": resolve_asset_path(case["model"]), "logs": logs}
 
 
-def default_diagnose(case: Mapping, out_dir: Path, options: Mapping):
+def default_diagnose(case: Mapping, out_dir: Path, options: Mapping, *, html: bool = False):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
-    ``diagnosis.json`` and ``heldout_errors.npz`` next to the case. ``options``: ``DiagnoseConfig`` fields."""
+    ``diagnosis.json`` and ``heldout_errors.npz`` next to the case (with ``html``, also the PNGs and
+    ``report.html``). ``options``: ``DiagnoseConfig`` fields."""
     from ddc import gap
 
     cfg = gap.DiagnoseConfig(**{"progress": False, **dict(options)})
     model = resolve_asset_path(case["model"])
     logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
     diag = gap.diagnose(model, logs, cfg)
-    diag.write(out_dir, html=False)  # diagnosis.json + heldout_errors.npz (re-scoring without refitting)
+    diag.write(out_dir, html=html)  # diagnosis.json + heldout_errors.npz (re-scoring without refitting)
     return diag.data
 
 
