@@ -120,6 +120,24 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   nothing is named by this rule. The answer is marked ``evidence: "localized"`` in the ranking
   and the reason; the adequacy and stability checks then apply as to any answer. Pairs and
   ``external_disturbance`` (its own F-test) do not enter.
+* Focused test (only when the verdict would otherwise be ``"none"``): the scalar gap averages
+  over every measured coordinate, so an effect that shows in a few of many (a car's one servo
+  gain in ``qpos:steer_fl`` among 25 coordinates, rc_car-6-019: 5.2x there, 1.22x the noise floor
+  summed) is diluted below the noise. The *training* split picks the coordinates: with
+  :math:`g_d` the nominal training error of coordinate ``d`` and :math:`f_d` its noise floor
+  (both normalized by the signal std), the weights are
+  :math:`u_d = \max(g_d / f_d - \rho, 0) / f_d` (``rho = focus_min_ratio``, 2), and the focused
+  held-out window error is :math:`e^F_n = \sum_d u_d c_{nd} ed_{nd} / \sum_d u_d c_{nd}`
+  (``ed`` the window's mean error of that coordinate, ``c`` its sample count), with floor
+  :math:`F = \sum_d u_d f_d / \sum_d u_d`. The weights never see the held-out windows, so the
+  test on them stays exact: the same max-T family test over the fitted singles at
+  ``focus_alpha`` (0.005; with ``alpha`` the family-wise error of the two routes is at most
+  ``alpha + focus_alpha``), focused shrink ``>= min_shrink``, focused gain ``>= min_gain_floor``
+  focused floors, and no worse over all coordinates (scalar shrink ``>= 0``). The best focused
+  score names the answer (``evidence: "focused"``); the adequacy checks then use its focused
+  residual ratio, and the stability check applies as to any answer. No coordinate above
+  ``rho`` floors on the training split: no focused test. ``external_disturbance`` and pairs do
+  not enter.
 """
 from __future__ import annotations
 
@@ -184,6 +202,10 @@ class DiagnoseConfig:
     stability_alpha, stability_rel, stability_decides: the regime-stability check (module
       docstring): the refits run when ``stability_alpha > 0``; a drift turns the answer into
       ``"unexplained"`` with ``stability_decides=True`` (default) and is only a caution otherwise.
+    focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
+      training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
+      the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
+      ``"none"``; ``focus_alpha = 0`` turns it off.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -218,6 +240,8 @@ class DiagnoseConfig:
     stability_alpha: float = 0.05
     stability_rel: float = 0.3
     stability_decides: bool = True
+    focus_alpha: float = 0.005
+    focus_min_ratio: float = 2.0
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -564,6 +588,16 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     d2, cnt = _noise_propagation(ds, plant, theta0, w_ho, rng)
     prop = float(np.sum(d2 / ds.sig ** 2) / max(cnt.sum(), 1))
     floor = tgt + prop
+    # per coordinate: (noise_d / sig_d)^2 + propagated_d, whose mean over d is the scalar floor's
+    # target part plus (for equal sample counts) its propagated part
+    floor_dims = (ds.noise / ds.sig) ** 2 + d2 / ds.sig ** 2 / np.maximum(cnt, 1)
+    # the focused test's coordinates come from the training windows only (module docstring)
+    m_tr = w_all.mask[tr]
+    train_gap_dims = err2_all[tr].sum((0, 1)) / np.maximum(m_tr.sum((0, 1)), 1)
+    ho_count = w_ho.mask.sum(1)  # [N, ny]
+
+    def per_dim_windows(err2):
+        return np.asarray(err2, float).sum(1) / np.maximum(ho_count, 1)
 
     # ---- fit candidates
     fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient)
@@ -590,6 +624,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         results[eff] = _entry(fr, lay, e0, e_after, err2_after, err2_0, w_ho.mask, ds, rng, extra)
         results[eff]["_e"] = e_after
         results[eff]["_err2"] = err2_after
+        results[eff]["_ed"] = per_dim_windows(err2_after)
     timing["fit_singles_s"] = time.time() - t
 
     singles = [r for r in results.values() if r.get("status") == "fitted"]
@@ -647,13 +682,15 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     box = prior_box(lay)
-    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box)
+    focus = {"ed0": per_dim_windows(err2_0), "count": ho_count, "dims": ds.dims, "floor_dims": floor_dims,
+             "u": focus_weights(train_gap_dims, floor_dims, cfg.focus_min_ratio)}
+    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
     if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
             and b0["effect"] != "external_disturbance"):
         b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed)
-        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box)
+        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
                                                                        "n_pairs", "n_family"))
@@ -688,7 +725,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                          "signal std (open loop from the logged window start)"}
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
-                "alternatives": dec["alternatives"], "partial": dec["partial"],
+                "alternatives": dec["alternatives"], "partial": dec["partial"], "focus": dec["focus"],
                 "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
@@ -723,11 +760,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         "timing": timing,
         "versions": _versions(),
     }
-    # per coordinate: (noise_d / sig_d)^2 + propagated_d, whose mean over d is the scalar floor's
-    # target part plus (for equal sample counts) its propagated part
-    floor_dims = (ds.noise / ds.sig) ** 2 + d2 / ds.sig ** 2 / np.maximum(cnt, 1)
     arrays = {"err2_before": err2_0, "mask": w_ho.mask, "e_before": e0, "dims": ds.dims, "dt": ds.dt,
-              "floor_dims": floor_dims,
+              "floor_dims": floor_dims, "train_gap_dims": train_gap_dims,
               "results": {r["effect"]: {"err2": r["_err2"], "e": r["_e"]} for r in singles + pairs},
               "blackbox_err2": None, "host": host, "ds": ds, "onestep": onestep, "plant": plant, "layout": lay,
               "fits": fits, "model": m, "heldout": ho, "train": tr}
@@ -763,6 +797,11 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                        f"black-box shrink; or nothing significant with gap > "
                        f"{cfg.unexplained_floor_ratio} x noise floor",
         "none": "nothing significant and gap below that",
+        "focused": (f"only where the answer would be 'none': coordinates whose training-split nominal error "
+                    f"exceeds {cfg.focus_min_ratio:g} x their noise floor, weighted by the excess; max-T "
+                    f"family test of the singles on those coordinates' held-out errors at "
+                    f"{cfg.focus_alpha}, focused shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x "
+                    f"focused floor, scalar shrink >= 0" if cfg.focus_alpha > 0 else "off"),
         "alternatives": (f"a named answer lists the candidates of its kind with shrink >= {cfg.min_shrink} that it "
                          f"does not beat on the held-out windows (sign-flip p >= {cfg.alternative_alpha})"),
         "localized": (f"only when nothing passes the family test: >= {cfg.localized_min_windows} "
@@ -876,8 +915,81 @@ def localized_evidence(e0, singles, floor: float, cfg: DiagnoseConfig) -> tuple[
     return best, [best["effect"]]
 
 
+def focus_weights(train_gap_dims, floor_dims, min_ratio: float) -> np.ndarray:
+    r"""Focused-test weights :math:`u_d = \max(g_d / f_d - \rho, 0) / f_d` ``[D]`` from the
+    training-split nominal error per coordinate ``g`` ``[D]`` and the noise floor per coordinate
+    ``f`` ``[D]`` (both normalized by the signal variance; module docstring). Zero where a
+    coordinate's training gap is within ``rho`` of its floor, or where either is not finite."""
+    g = np.asarray(train_gap_dims, float)
+    f = np.maximum(np.asarray(floor_dims, float), 1e-300)
+    with np.errstate(invalid="ignore", over="ignore"):
+        u = np.maximum(g / f - min_ratio, 0.0) / f
+    return np.where(np.isfinite(u), u, 0.0)
+
+
+def focused_errors(ed, u, count=None) -> np.ndarray:
+    r"""Focused window errors :math:`e^F_n = \sum_d u_d c_{nd} ed_{nd} / \sum_d u_d c_{nd}` ``[N]``
+    from per-coordinate window errors ``ed`` ``[N, D]``, weights ``u`` ``[D]`` and sample counts
+    ``count`` ``[N, D]`` (all ones if omitted). Coordinates of zero weight do not enter (a NaN there
+    does not propagate); a window with no weighted sample gets 0."""
+    ed = np.asarray(ed, float)
+    c = np.ones_like(ed) if count is None else np.asarray(count, float)
+    w = np.asarray(u, float)[None, :] * c
+    on = w > 0
+    num = np.where(on, ed, 0.0) * w
+    return num.sum(1) / np.maximum(w.sum(1), 1e-300)
+
+
+def focused_evidence(singles, focus: dict, cfg: DiagnoseConfig) -> tuple[dict | None, dict]:
+    """The focused test (module docstring) over the fitted singles' per-coordinate held-out errors.
+
+    ``focus``: ``{ed0 [N, D], count [N, D], u [D], floor_dims [D], dims}``; entries carry ``_ed``
+    ``[N, D]``. Sets ``focus = {shrink, gap_before, gap_after, floor, p_value, p_adjusted,
+    residual_ratio, score, significant}`` and ``_eF`` on every entry tested, ``significant`` and
+    ``evidence = "focused"`` on those that pass. Returns ``(best entry or None, summary)``.
+    """
+    u = np.asarray(focus["u"], float)
+    dims = list(focus.get("dims") or range(len(u)))
+    on = np.flatnonzero(u > 0)
+    info = {"dims": [str(dims[i]) for i in on[np.argsort(-u[on])]],
+            "weights": {str(dims[i]): float(u[i] / u.sum()) for i in on} if on.size else {},
+            "alpha": cfg.focus_alpha, "min_ratio": cfg.focus_min_ratio, "n_family": 0}
+    if not on.size:
+        return None, info
+    fl = np.asarray(focus["floor_dims"], float)
+    F = float(np.sum(u * fl) / u.sum())
+    e0F = focused_errors(focus["ed0"], u, focus.get("count"))
+    g0 = float(e0F.mean()) if e0F.size else math.nan
+    info.update(floor=F, gap_before=g0, gap_before_over_floor=g0 / max(F, 1e-300))
+    views = []
+    for r in singles:
+        if r["effect"] == "external_disturbance" or r.get("diverged") or r.get("_ed") is None:
+            continue
+        eF = focused_errors(r["_ed"], u, focus.get("count"))
+        if eF.shape == e0F.shape and np.all(np.isfinite(eF)):
+            views.append((r, eF))
+    info["n_family"] = len(views)
+    if not views:
+        return None, info
+    p_raw, p_adj = maxt_pvalues(e0F, np.stack([v for _, v in views]), seed=cfg.seed)
+    ok = []
+    for (r, eF), pr, pa in zip(views, p_raw, p_adj):
+        g1 = float(eF.mean())
+        sh = 1 - g1 / max(g0, 1e-300)
+        rec = {"shrink": float(sh), "gap_before": g0, "gap_after": g1, "floor": F, "p_value": float(pr),
+               "p_adjusted": float(pa), "residual_ratio": residual_ratio(eF, F),
+               "score": float(sh - cfg.complexity_penalty * r["n_params"])}
+        rec["significant"] = bool(pa < cfg.focus_alpha and sh >= cfg.min_shrink
+                                  and (g0 - g1) >= cfg.min_gain_floor * F and r["shrink"] >= 0)
+        r["focus"], r["_eF"] = rec, eF
+        if rec["significant"]:
+            r["significant"], r["evidence"] = True, "focused"
+            ok.append(r)
+    return max(ok, key=lambda r: r["focus"]["score"], default=None), info
+
+
 def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig,
-           box: dict | None = None) -> dict:
+           box: dict | None = None, focus: dict | None = None) -> dict:
     """Significance of every candidate and the verdict (rules in the module docstring).
 
     Pure in its inputs: candidate entries (``effect, shrink, gap_before, gap_after, score`` and
@@ -889,7 +1001,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     fitted entries in ranking order). :func:`redecide` feeds it from a written diagnosis, so the
     decision can be re-derived (another ``alpha``, say) without refitting. ``box``: parameter name
     -> ``(lo, hi, neutral)`` of the prior (for :func:`far_bound`; without it nothing is at a bound).
-    Sets ``residual_ratio`` and ``at_far_bound`` on every fitted entry.
+    Sets ``residual_ratio`` and ``at_far_bound`` on every fitted entry. ``focus``: the inputs of
+    the focused test (:func:`focused_evidence`; entries then carry ``_ed``), or ``None`` (no
+    focused test); the returned ``focus`` summarizes it (``None`` when it did not run).
     """
     box = box or {}
     for r in singles + pairs:
@@ -901,6 +1015,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         r["at_far_bound"] = far_bound(r, box, cfg.bound_tol)
         r.pop("evidence", None)  # set below for this decision only (a re-derived record may carry an old one)
         r.pop("localized", None)
+        r.pop("focus", None)
+        r.pop("_eF", None)
     by_name = {r["effect"]: r for r in singles}
     # physical candidates form one family (step-down max-T); the black box answers another question
     # (is the gap explainable at all) and is tested on its own: its large per-window swings would
@@ -963,6 +1079,11 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
             loc["significant"], loc["evidence"] = True, "localized"
             cands = [loc]
     best = max(cands, key=lambda r: r["score"], default=None)
+    focus_info = None
+    if (best is None and not (bb and bb["significant"]) and gap0 <= cfg.unexplained_floor_ratio * floor
+            and cfg.focus_alpha > 0 and focus is not None):
+        best, focus_info = focused_evidence(singles, focus, cfg)
+    focused = best is not None and best.get("evidence") == "focused"
     for r in singles:
         if r.get("stability"):
             r["stability"]["drift"] = drifts(r["stability"], cfg, box)
@@ -984,17 +1105,17 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         reason = (f"the black box explains {bb_shrink:.1%} of the held-out gap, the best physical candidate "
                   f"{(best['effect'] + ' ' + format(best['shrink'], '.1%')) if best else 'nothing significant'} "
                   f"(< {cfg.unexplained_ratio:.0%} of the black box)")
-    elif best["residual_ratio"] > cfg.adequacy_ratio and best["at_far_bound"]:
+    elif _rr(best) > cfg.adequacy_ratio and best["at_far_bound"]:
         best_effect = "unexplained"
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its typical held-out "
-                  f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.adequacy_ratio:g}) and "
+                  f"window error stays {_rr(best):.3g}x the noise floor (> {cfg.adequacy_ratio:g}) and "
                   f"its fit is stretched to the edge of its prior range ({', '.join(best['at_far_bound'])}): "
                   f"a look-alike of a law the library lacks")
-    elif cfg.inadequate_ratio > 0 and best["residual_ratio"] > cfg.inadequate_ratio:
+    elif cfg.inadequate_ratio > 0 and _rr(best) > cfg.inadequate_ratio:
         best_effect = "unexplained"
-        partial = {"effect": best["effect"], "shrink": best["shrink"], "residual_ratio": best["residual_ratio"]}
+        partial = {"effect": best["effect"], "shrink": best["shrink"], "residual_ratio": _rr(best)}
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its typical held-out "
-                  f"window error stays {best['residual_ratio']:.3g}x the noise floor (> {cfg.inadequate_ratio:g}): "
+                  f"window error stays {_rr(best):.3g}x the noise floor (> {cfg.inadequate_ratio:g}): "
                   f"it is a part of the gap, not its law (the library lacks what leaves the rest)")
     elif best.get("stability") and best["stability"]["drift"] and cfg.stability_decides:
         best_effect = "unexplained"
@@ -1011,27 +1132,46 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                       f"{loc['localized']['p_quiet_worse']:.2g}; score "
                       f"{best['score']:.3f}); the family test cannot reach significance on so few windows "
                       f"(adjusted p = {best['p_adjusted']:.2g})")
+        elif focused:
+            fo = best["focus"]
+            reason = (f"{best['effect']} reduces the held-out gap of the coordinates that carry it "
+                      f"({', '.join(focus_info['dims'][:3])}{', ...' if len(focus_info['dims']) > 3 else ''}) by "
+                      f"{fo['shrink']:.1%} (focused test, adjusted p = {fo['p_adjusted']:.2g}; there the nominal "
+                      f"model leaves {fo['gap_before'] / max(fo['floor'], 1e-300):.3g}x their noise floor); over all "
+                      f"coordinates the gap is {gap0 / max(floor, 1e-300):.3g}x the noise floor and shrinks "
+                      f"{best['shrink']:.1%} (adjusted p = {best['p_adjusted']:.2g})")
         else:
             reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
                       f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
-        if best["residual_ratio"] > cfg.adequacy_ratio:
-            reason += (f"; partial: its typical held-out window error stays {best['residual_ratio']:.3g}x the noise "
+        if _rr(best) > cfg.adequacy_ratio:
+            reason += (f"; partial: its typical held-out window error stays {_rr(best):.3g}x the noise "
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
         if best.get("stability") and best["stability"]["drift"]:
             reason += f"; caution: {_drift_text(best, cfg, box)} (possibly a look-alike of a law the library lacks)"
     alternatives = []
     if best is not None and best_effect == best["effect"]:
-        alternatives = indistinguishable(best, singles if "+" not in best["effect"] else pairs, cfg)
+        if focused:
+            views = {r["effect"]: {"effect": r["effect"], "_e": r["_eF"], "shrink": r["focus"]["shrink"]}
+                     for r in singles if r.get("_eF") is not None}
+            alternatives = indistinguishable(views[best["effect"]], list(views.values()), cfg)
+        else:
+            alternatives = indistinguishable(best, singles if "+" not in best["effect"] else pairs, cfg)
         if alternatives:
             reason += ("; the held-out windows do not tell it apart from " +
                        ", ".join(f"{a['effect']} ({a['shrink']:.1%}, p = {a['p_best_better']:.2g})" for a in alternatives))
     # ranking: significant candidates by score, then the others by score (so ranking[0] is
     # best_effect whenever an effect is named)
-    ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -r["score"]))
+    ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -(
+        r["focus"]["score"] if r.get("evidence") == "focused" else r["score"])))
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives,
-            "partial": partial}
+            "partial": partial, "focus": focus_info}
+
+
+def _rr(r: dict) -> float:
+    """The residual ratio the adequacy checks read: the focused one for a focused answer."""
+    return r["focus"]["residual_ratio"] if r.get("evidence") == "focused" else r["residual_ratio"]
 
 
 def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
@@ -1211,6 +1351,16 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
            for n, (lo, hi) in (data.get("priors") or {}).items()}
     for r in fitted:
         r["_e"] = np.asarray(z[f"e_after:{r['effect']}"], float)
+        if f"ed_after:{r['effect']}" in z.files:
+            r["_ed"] = np.asarray(z[f"ed_after:{r['effect']}"], float)
+    # the focused test needs the per-coordinate errors and the training gap (diagnoses written
+    # before they were stored cannot run it)
+    focus = None
+    if all(k in z.files for k in ("ed_before", "ed_count", "floor_dims", "train_gap_dims")):
+        focus = {"ed0": np.asarray(z["ed_before"], float), "count": np.asarray(z["ed_count"], float),
+                 "floor_dims": np.asarray(z["floor_dims"], float),
+                 "dims": [str(d) for d in z["dims"]] if "dims" in z.files else None,
+                 "u": focus_weights(z["train_gap_dims"], z["floor_dims"], cfg.focus_min_ratio)}
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:
@@ -1220,9 +1370,11 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     e_bb = np.asarray(z["e_after:blackbox"], float) if (bb and "e_after:blackbox" in z.files) else None
     hf = data["how_far"]
     dec = decide(singles, pairs, bb if e_bb is not None else None, np.asarray(z["e_before"], float), e_bb,
-                 hf["noise_floor"], hf["gap_before"], cfg, box)
+                 hf["noise_floor"], hf["gap_before"], cfg, box, focus)
     for r in fitted:
         r.pop("_e", None)
+        r.pop("_ed", None)
+        r.pop("_eF", None)
         r.pop("_better_shrink", None)
         r.pop("_better", None)
     data["ranking"] = dec["ranked"] + [r for r in data["ranking"] if r.get("status") != "fitted"]
@@ -1230,7 +1382,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True, alternatives=dec["alternatives"],
-                            partial=dec["partial"],
+                            partial=dec["partial"], focus=dec["focus"],
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None

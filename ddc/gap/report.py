@@ -326,7 +326,7 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
         if a.get("err2_before") is not None and a.get("mask") is not None:
             # the same errors per coordinate, ed[n, d] = mean over the window's samples of that
             # coordinate: e[n] = sum_d ed[n, d] count[n, d] / sum_d count[n, d]. Stored so that a
-            # per-coordinate test can be derived later without refitting (not used by the decision)
+            # per-coordinate test can be derived later without refitting (the focused test reads them)
             count = np.asarray(a["mask"], float).sum(1)  # [N, ny]
 
             def per_dim(err2):
@@ -341,6 +341,9 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
                 cols["ed_after:blackbox"] = per_dim(a["blackbox_err2"])
             if a.get("floor_dims") is not None:
                 cols["floor_dims"] = np.asarray(a["floor_dims"], float)
+            if a.get("train_gap_dims") is not None:
+                # the focused test's coordinate weights come from it (ddc.gap.diagnose.focus_weights)
+                cols["train_gap_dims"] = np.asarray(a["train_gap_dims"], float)
             if a.get("dims") is not None:
                 cols["dims"] = np.asarray([str(d) for d in a["dims"]])
         p = out / "heldout_errors.npz"

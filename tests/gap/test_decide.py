@@ -349,3 +349,101 @@ def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
     np.testing.assert_allclose(window_speeds(y, mask, dims, sig, {"qvel:slider": 1.0}), slider)
     assert list(np.argsort(plain)[:3]) == [3, 4, 5]  # the hinge decides the plain split ...
     assert list(np.argsort(window_speeds(y, mask, dims, sig, w))[:3]) == [0, 1, 2]  # ... the slider this one
+
+
+def _diluted_case(seed=0, n=40, D=25, gap_dim=5.0):
+    """Held-out per-coordinate errors ``[n, D]``: chi2-like noise at a floor of 1 per coordinate,
+    coordinate 0 at ``gap_dim`` floors (the effect), summed: (D - 1 + gap_dim) / D floors."""
+    rng = np.random.default_rng(seed)
+    noise = lambda: rng.chisquare(8, size=(n, D)) / 8  # noqa: E731  (mean 1, a window's mean of samples)
+    ed0 = noise()
+    ed0[:, 0] *= gap_dim
+    return ed0, noise
+
+
+def _focus_entry(effect, ed, ed0, n_params=1):
+    r = entry(effect, ed.mean(1), n_params=n_params, e0=ed0.mean(1))
+    r["_ed"] = ed
+    return r
+
+
+def _focus(ed0, train_gap):
+    from ddc.gap.diagnose import focus_weights
+
+    D = ed0.shape[1]
+    fl = np.ones(D)
+    return {"ed0": ed0, "count": np.ones_like(ed0), "floor_dims": fl, "dims": [f"d{i}" for i in range(D)],
+            "u": focus_weights(train_gap, fl, DiagnoseConfig().focus_min_ratio)}
+
+
+def test_focus_weights_and_errors():
+    from ddc.gap.diagnose import focus_weights, focused_errors
+
+    u = focus_weights([5.0, 2.0, 1.0, np.nan], [1.0, 1.0, 0.5, 1.0], 2.0)
+    # (5 - 2) / 1, (2 - 2) / 1 = 0, (2 - 2) / 0.5 = 0, NaN -> 0
+    np.testing.assert_allclose(u, [3.0, 0.0, 0.0, 0.0])
+    ed = np.array([[4.0, np.nan, 1.0, 1.0], [2.0, 1.0, 1.0, 1.0]])
+    # a NaN in an unweighted coordinate does not propagate; counts weigh the coordinates
+    np.testing.assert_allclose(focused_errors(ed, u), [4.0, 2.0])
+    e = focused_errors(np.array([[4.0, 2.0, 0, 0]]), [1.0, 1.0, 0, 0], count=np.array([[3.0, 1.0, 1, 1]]))
+    np.testing.assert_allclose(e, [(4 * 3 + 2 * 1) / 4.0])
+
+
+def test_focused_test_names_an_effect_diluted_over_many_coordinates():
+    ed0, noise = _diluted_case()
+    fix = noise()  # coordinate 0 back to the noise, the others a fresh draw of it
+    null = noise()
+    null[:, 0] = ed0[:, 0] * np.exp(0.05 * (-1.0) ** np.arange(len(ed0)))  # changes nothing
+    train_gap = np.r_[5.0, np.ones(24)]
+
+    def go(train=train_gap, cfg=DiagnoseConfig()):
+        c = [_focus_entry("actuator_gain", fix, ed0), _focus_entry("armature", null, ed0)]
+        e0 = ed0.mean(1)
+        return decide(c, [], None, e0, None, FLOOR, float(e0.mean()), cfg, BOX, _focus(ed0, train)), c
+
+    dec, c = go()
+    # summed over 25 coordinates the gain is ~0.16 floors: the family route cannot name it
+    assert c[0]["gap_before"] - c[0]["gap_after"] < DiagnoseConfig().min_gain_floor * FLOOR
+    assert dec["best_effect"] == "actuator_gain" and c[0]["evidence"] == "focused"
+    assert c[0]["focus"]["p_adjusted"] < DiagnoseConfig().focus_alpha and c[0]["focus"]["shrink"] > 0.7
+    assert dec["focus"]["dims"] == ["d0"] and "focused test" in dec["reason"] and "d0" in dec["reason"]
+    assert not c[1]["significant"] and dec["ranked"][0] is c[0]
+    # the coordinates come from the training split: no training gap, no focused test
+    dec, c = go(train=np.ones(25))
+    assert dec["best_effect"] == "none" and dec["focus"]["dims"] == [] and "evidence" not in c[0]
+    # and the switch
+    dec, c = go(cfg=DiagnoseConfig(focus_alpha=0.0))
+    assert dec["best_effect"] == "none" and dec["focus"] is None
+    # without focus inputs (a diagnosis written before they were stored) nothing changes either
+    c = [_focus_entry("actuator_gain", fix, ed0)]
+    e0 = ed0.mean(1)
+    assert decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), BOX)["best_effect"] == "none"
+
+
+def test_focused_test_keeps_its_error_rate_on_noise():
+    # the training split points at coordinate 0, but the held-out windows hold noise only and the
+    # candidates are fresh noise: the focused route may name something at most ~focus_alpha of the time
+    named = 0
+    for s in range(200):
+        rng = np.random.default_rng(100 + s)
+        ed0 = rng.chisquare(8, size=(30, 25)) / 8
+        c = [_focus_entry(f"e{k}", rng.chisquare(8, size=(30, 25)) / 8, ed0) for k in range(4)]
+        e0 = ed0.mean(1)
+        dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), {},
+                     _focus(ed0, np.r_[4.0, 3.5, np.ones(23)]))
+        named += dec["best_effect"] != "none"
+    assert named <= 3  # expected ~0.005 * 200 = 1 (exact sign-flip test, family-wise)
+
+
+def test_focused_answer_is_judged_on_its_focused_residual():
+    # the effect removes part of the focused gap only: 30 floors -> 12 there, so the answer is a
+    # part of the gap, not its law (the scalar residual ratio, ~1.5, would have let it pass)
+    ed0, noise = _diluted_case(gap_dim=30.0)
+    part = noise()
+    part[:, 0] *= 12.0
+    c = [_focus_entry("actuator_gain", part, ed0)]
+    e0 = ed0.mean(1)
+    dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), BOX,
+                 _focus(ed0, np.r_[30.0, np.ones(24)]))
+    assert c[0]["evidence"] == "focused" and c[0]["residual_ratio"] < 5 < c[0]["focus"]["residual_ratio"]
+    assert dec["best_effect"] == "unexplained" and dec["partial"]["effect"] == "actuator_gain"

@@ -183,6 +183,10 @@ def test_cli_writes_json_and_html(tmp_path):
         e = z[f"e_{k}"]
         np.testing.assert_allclose((z[f"ed_{k}"] * cnt).sum(1) / cnt.sum(1), e, rtol=1e-10)
     np.testing.assert_allclose(z["floor_dims"].mean(), data["how_far"]["noise_floor"], rtol=1e-10)
+    # the focused test's training-split gap per coordinate is stored with them, and the decision
+    # records whether that test ran (here the family test names the effect, so it did not)
+    assert z["train_gap_dims"].shape == z["floor_dims"].shape and np.all(z["train_gap_dims"] > 0)
+    assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
     # and the decision itself is re-derived from those files without refitting
     from ddc.gap import redecide
 
