@@ -137,7 +137,12 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   score names the answer (``evidence: "focused"``); the adequacy checks then use its focused
   residual ratio, and the stability check applies as to any answer. No coordinate above
   ``rho`` floors on the training split: no focused test. ``external_disturbance`` and pairs do
-  not enter.
+  not enter. **Off by default** (``focus_alpha = 0``): run on the fresh rc_car seed 7 at 0.005, it
+  named viscous damping in a gap-free case (rc_car-7-008: two coordinates 3.6 focused floors
+  above the nominal, explained 61 %, p < 1e-4) and actuator gain for a Stribeck friction
+  (rc_car-7-003): the per-coordinate floor counts the noise, not the plant's own fidelity error,
+  which a few coordinates carry and an effect can absorb. Its inputs are still written, so
+  ``redecide(dir, focus_alpha=...)`` can try it.
 """
 from __future__ import annotations
 
@@ -205,7 +210,8 @@ class DiagnoseConfig:
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
-      ``"none"``; ``focus_alpha = 0`` turns it off.
+      ``"none"``; ``focus_alpha = 0`` (the default) turns it off; 0.005 is the level it was
+      designed for.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -240,7 +246,7 @@ class DiagnoseConfig:
     stability_alpha: float = 0.05
     stability_rel: float = 0.3
     stability_decides: bool = True
-    focus_alpha: float = 0.005
+    focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
     simex: bool = True
     blackbox: bool = True

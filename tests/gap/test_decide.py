@@ -367,13 +367,16 @@ def _focus_entry(effect, ed, ed0, n_params=1):
     return r
 
 
+FOCUS = DiagnoseConfig(focus_alpha=0.005)  # the level the focused test was designed for (off by default)
+
+
 def _focus(ed0, train_gap):
     from ddc.gap.diagnose import focus_weights
 
     D = ed0.shape[1]
     fl = np.ones(D)
     return {"ed0": ed0, "count": np.ones_like(ed0), "floor_dims": fl, "dims": [f"d{i}" for i in range(D)],
-            "u": focus_weights(train_gap, fl, DiagnoseConfig().focus_min_ratio)}
+            "u": focus_weights(train_gap, fl, FOCUS.focus_min_ratio)}
 
 
 def test_focus_weights_and_errors():
@@ -396,7 +399,7 @@ def test_focused_test_names_an_effect_diluted_over_many_coordinates():
     null[:, 0] = ed0[:, 0] * np.exp(0.05 * (-1.0) ** np.arange(len(ed0)))  # changes nothing
     train_gap = np.r_[5.0, np.ones(24)]
 
-    def go(train=train_gap, cfg=DiagnoseConfig()):
+    def go(train=train_gap, cfg=FOCUS):
         c = [_focus_entry("actuator_gain", fix, ed0), _focus_entry("armature", null, ed0)]
         e0 = ed0.mean(1)
         return decide(c, [], None, e0, None, FLOOR, float(e0.mean()), cfg, BOX, _focus(ed0, train)), c
@@ -405,19 +408,20 @@ def test_focused_test_names_an_effect_diluted_over_many_coordinates():
     # summed over 25 coordinates the gain is ~0.16 floors: the family route cannot name it
     assert c[0]["gap_before"] - c[0]["gap_after"] < DiagnoseConfig().min_gain_floor * FLOOR
     assert dec["best_effect"] == "actuator_gain" and c[0]["evidence"] == "focused"
-    assert c[0]["focus"]["p_adjusted"] < DiagnoseConfig().focus_alpha and c[0]["focus"]["shrink"] > 0.7
+    assert c[0]["focus"]["p_adjusted"] < FOCUS.focus_alpha and c[0]["focus"]["shrink"] > 0.7
     assert dec["focus"]["dims"] == ["d0"] and "focused test" in dec["reason"] and "d0" in dec["reason"]
     assert not c[1]["significant"] and dec["ranked"][0] is c[0]
     # the coordinates come from the training split: no training gap, no focused test
     dec, c = go(train=np.ones(25))
     assert dec["best_effect"] == "none" and dec["focus"]["dims"] == [] and "evidence" not in c[0]
-    # and the switch
-    dec, c = go(cfg=DiagnoseConfig(focus_alpha=0.0))
-    assert dec["best_effect"] == "none" and dec["focus"] is None
+    # and the switch, off by default
+    for cfg in (DiagnoseConfig(focus_alpha=0.0), DiagnoseConfig()):
+        dec, c = go(cfg=cfg)
+        assert dec["best_effect"] == "none" and dec["focus"] is None
     # without focus inputs (a diagnosis written before they were stored) nothing changes either
     c = [_focus_entry("actuator_gain", fix, ed0)]
     e0 = ed0.mean(1)
-    assert decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), BOX)["best_effect"] == "none"
+    assert decide(c, [], None, e0, None, FLOOR, float(e0.mean()), FOCUS, BOX)["best_effect"] == "none"
 
 
 def test_focused_test_keeps_its_error_rate_on_noise():
@@ -429,7 +433,7 @@ def test_focused_test_keeps_its_error_rate_on_noise():
         ed0 = rng.chisquare(8, size=(30, 25)) / 8
         c = [_focus_entry(f"e{k}", rng.chisquare(8, size=(30, 25)) / 8, ed0) for k in range(4)]
         e0 = ed0.mean(1)
-        dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), {},
+        dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), FOCUS, {},
                      _focus(ed0, np.r_[4.0, 3.5, np.ones(23)]))
         named += dec["best_effect"] != "none"
     assert named <= 3  # expected ~0.005 * 200 = 1 (exact sign-flip test, family-wise)
@@ -443,7 +447,7 @@ def test_focused_answer_is_judged_on_its_focused_residual():
     part[:, 0] *= 12.0
     c = [_focus_entry("actuator_gain", part, ed0)]
     e0 = ed0.mean(1)
-    dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), DiagnoseConfig(), BOX,
+    dec = decide(c, [], None, e0, None, FLOOR, float(e0.mean()), FOCUS, BOX,
                  _focus(ed0, np.r_[30.0, np.ones(24)]))
     assert c[0]["evidence"] == "focused" and c[0]["residual_ratio"] < 5 < c[0]["focus"]["residual_ratio"]
     assert dec["best_effect"] == "unexplained" and dec["partial"]["effect"] == "actuator_gain"

@@ -187,6 +187,7 @@ def test_cli_writes_json_and_html(tmp_path):
     # records whether that test ran (here the family test names the effect, so it did not)
     assert z["train_gap_dims"].shape == z["floor_dims"].shape and np.all(z["train_gap_dims"] > 0)
     assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
+    assert data["decision"]["rules"]["focused"] == "off"  # off by default
     # and the decision itself is re-derived from those files without refitting
     from ddc.gap import redecide
 
@@ -194,6 +195,10 @@ def test_cli_writes_json_and_html(tmp_path):
     assert again["best_effect"] == data["best_effect"]
     assert [r["effect"] for r in again["ranking"]] == [r["effect"] for r in data["ranking"]]
     assert [r.get("p_adjusted") for r in again["ranking"]] == [r.get("p_adjusted") for r in data["ranking"]]
+    # re-derived with the focused test on, the family test still names the effect first
+    on = redecide(out, focus_alpha=0.005)
+    assert on["best_effect"] == data["best_effect"] and on["decision"]["focus"] is None
+    assert "0.005" in on["decision"]["rules"]["focused"]
     # alpha below 2^-n for any held-out count here: nothing can pass the family test
     strict = redecide(out, alpha=1e-9, localized_ratio=0.0)
     assert strict["best_effect"] in ("none", "unexplained") and not any(r.get("significant") for r in strict["ranking"])
