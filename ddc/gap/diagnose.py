@@ -167,7 +167,7 @@ from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, bu
 from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue, window_errors
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
-from ddc.gap.simulate import Plant
+from ddc.gap.simulate import Plant, discretization_error
 
 __all__ = ["DiagnoseConfig", "Diagnosis", "diagnose", "resolve_model"]
 
@@ -212,6 +212,9 @@ class DiagnoseConfig:
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
       ``"none"``; ``focus_alpha = 0`` (the default) turns it off; 0.005 is the level it was
       designed for.
+    numerics_refine: the nominal model's own discretization error per coordinate
+      (:func:`ddc.gap.simulate.discretization_error`, the step divided by this factor; 0 skips it)
+      is reported in ``where["numerics"]`` and added to the focused test's per-coordinate floor.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     """
@@ -248,6 +251,7 @@ class DiagnoseConfig:
     stability_decides: bool = True
     focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
+    numerics_refine: int = 4
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -601,6 +605,26 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     m_tr = w_all.mask[tr]
     train_gap_dims = err2_all[tr].sum((0, 1)) / np.maximum(m_tr.sum((0, 1)), 1)
     ho_count = w_ho.mask.sum(1)  # [N, ny]
+    # the nominal model's own discretization error (never reads the logged outputs, so all windows)
+    if cfg.numerics_refine:
+        t_num = time.time()
+        nd2, ncnt = discretization_error(plant, w_all, refine=cfg.numerics_refine)
+        numerics_dims = nd2 / ds.sig ** 2 / np.maximum(ncnt, 1)
+        timing["numerics_s"] = time.time() - t_num
+    else:
+        numerics_dims = np.zeros(len(ds.dims))
+    over = numerics_dims / np.maximum(floor_dims, 1e-300)
+    where["numerics"] = {"refine": int(cfg.numerics_refine), "timestep": float(plant.h),
+                         "per_dim": {d: float(v) for d, v in zip(ds.dims, numerics_dims)},
+                         "over_noise_floor": {d: float(v) for d, v in zip(ds.dims, over)},
+                         "metric": "mean squared difference of the nominal open-loop predictions at the model "
+                                   "timestep and at timestep / refine (converged solver), normalized by the "
+                                   "signal variance like the gap"}
+    big = [d for d, v in sorted(zip(ds.dims, over), key=lambda t: -t[1]) if v > 1.0]
+    if cfg.numerics_refine and big:
+        notes.append(f"the nominal model's timestep ({plant.h:.3g} s) alone moves its predictions by more than the "
+                     f"noise floor in {', '.join(big[:4])}{', ...' if len(big) > 4 else ''} (up to "
+                     f"{over.max():.3g}x): part of the gap there is numerical; a smaller timestep removes it")
 
     def per_dim_windows(err2):
         return np.asarray(err2, float).sum(1) / np.maximum(ho_count, 1)
@@ -688,8 +712,10 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     box = prior_box(lay)
-    focus = {"ed0": per_dim_windows(err2_0), "count": ho_count, "dims": ds.dims, "floor_dims": floor_dims,
-             "u": focus_weights(train_gap_dims, floor_dims, cfg.focus_min_ratio)}
+    # the focused test's floor per coordinate: the noise and the nominal model's own numerics
+    f_focus = floor_dims + numerics_dims
+    focus = {"ed0": per_dim_windows(err2_0), "count": ho_count, "dims": ds.dims, "floor_dims": f_focus,
+             "u": focus_weights(train_gap_dims, f_focus, cfg.focus_min_ratio)}
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
@@ -767,7 +793,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         "versions": _versions(),
     }
     arrays = {"err2_before": err2_0, "mask": w_ho.mask, "e_before": e0, "dims": ds.dims, "dt": ds.dt,
-              "floor_dims": floor_dims, "train_gap_dims": train_gap_dims,
+              "floor_dims": floor_dims, "train_gap_dims": train_gap_dims, "numerics_dims": numerics_dims,
               "results": {r["effect"]: {"err2": r["_err2"], "e": r["_e"]} for r in singles + pairs},
               "blackbox_err2": None, "host": host, "ds": ds, "onestep": onestep, "plant": plant, "layout": lay,
               "fits": fits, "model": m, "heldout": ho, "train": tr}
@@ -1363,10 +1389,12 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     # before they were stored cannot run it)
     focus = None
     if all(k in z.files for k in ("ed_before", "ed_count", "floor_dims", "train_gap_dims")):
+        f_focus = np.asarray(z["floor_dims"], float)
+        if "numerics_dims" in z.files:
+            f_focus = f_focus + np.asarray(z["numerics_dims"], float)
         focus = {"ed0": np.asarray(z["ed_before"], float), "count": np.asarray(z["ed_count"], float),
-                 "floor_dims": np.asarray(z["floor_dims"], float),
-                 "dims": [str(d) for d in z["dims"]] if "dims" in z.files else None,
-                 "u": focus_weights(z["train_gap_dims"], z["floor_dims"], cfg.focus_min_ratio)}
+                 "floor_dims": f_focus, "dims": [str(d) for d in z["dims"]] if "dims" in z.files else None,
+                 "u": focus_weights(z["train_gap_dims"], f_focus, cfg.focus_min_ratio)}
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:

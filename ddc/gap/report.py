@@ -341,6 +341,8 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
                 cols["ed_after:blackbox"] = per_dim(a["blackbox_err2"])
             if a.get("floor_dims") is not None:
                 cols["floor_dims"] = np.asarray(a["floor_dims"], float)
+            if a.get("numerics_dims") is not None:
+                cols["numerics_dims"] = np.asarray(a["numerics_dims"], float)
             if a.get("train_gap_dims") is not None:
                 # the focused test's coordinate weights come from it (ddc.gap.diagnose.focus_weights)
                 cols["train_gap_dims"] = np.asarray(a["train_gap_dims"], float)

@@ -47,7 +47,7 @@ from mujoco import mjx
 
 from ddc.gap.effects import BIG_FORCE, K_EVENTS, TINY_FRICTION, Layout
 
-__all__ = ["Windows", "Plant", "substeps_for", "make_windows"]
+__all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_error"]
 
 
 class Windows(NamedTuple):
@@ -449,3 +449,55 @@ class Plant:
             rs.append(np.asarray(r_c)[:n])
             Js.append(np.concatenate(cols, -1)[..., :p] if cols else np.zeros(np.asarray(r_c)[:n].shape + (0,)))
         return np.concatenate(rs, 0), np.concatenate(Js, 0)
+
+
+def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: int = 100,
+                         tolerance: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    r"""Per output coordinate ``(Σ Δ², Σ mask)`` ``([ny], [ny])`` of the nominal model's own
+    numerical error on windows ``w``: :math:`\Delta = \hat y_h - \hat y_{h/r}`, the open-loop
+    predictions (MuJoCo C, the nominal model at neutral parameters, the window's logged initial
+    state and controls) at the plant's timestep ``h`` and at ``h / refine`` with a converged
+    solver (``iterations``, ``tolerance``). It never reads the logged outputs, so it is the part of
+    any gap that comes from the timestep and solver settings, not from missing physics: a stiff
+    position servo at a coarse step is damped numerically, and an effect fitted on it would only
+    stand in for the step (rc_car steering, ``docs/gap.md``). Units: those of the outputs, squared.
+    """
+    refine = int(refine)
+    if refine < 2:
+        raise ValueError(f"refine must be >= 2, got {refine}")
+    m0 = plant.mj
+    m1 = copy.deepcopy(m0)
+    m1.opt.timestep = m0.opt.timestep / refine
+    m1.opt.iterations = max(int(m0.opt.iterations), int(iterations))
+    m1.opt.ls_iterations = max(int(m0.opt.ls_iterations), 50)
+    m1.opt.tolerance = min(float(m0.opt.tolerance), float(tolerance))
+    d0, d1 = mujoco.MjData(m0), mujoco.MjData(m1)
+    n, W, Ph = plant.n_substeps, w.y.shape[1], plant.Ph
+    oq, ov = plant.out_qpos, plant.out_qvel
+    ss = np.zeros(plant.ny)
+    cnt = np.zeros(plant.ny)
+    for i in range(w.n):
+        Y = []
+        for m, d, k_sub in ((m0, d0, n), (m1, d1, n * refine)):
+            mujoco.mj_resetData(m, d)
+            d.qpos[:] = w.qpos0[i]
+            d.qvel[:] = w.qvel0[i]
+            ys = np.zeros((W, plant.ny))
+            ok = True
+            for k in range(W):
+                if plant.nu:
+                    d.ctrl[:] = np.clip(w.uhist[i, Ph + k], plant.cr_lo, plant.cr_hi)
+                for _ in range(k_sub):
+                    mujoco.mj_step(m, d)
+                ys[k, :len(oq)] = d.qpos[oq]
+                ys[k, len(oq):] = d.qvel[ov]
+                if not np.all(np.isfinite(ys[k])):
+                    ok = False
+                    break
+            Y.append(ys if ok else None)
+        if Y[0] is None or Y[1] is None:
+            continue  # a window that diverges in either simulation says nothing about the step size
+        mk = np.asarray(w.mask[i], float) * float(w.weight[i])
+        ss += np.sum((Y[0] - Y[1]) ** 2 * mk, 0)
+        cnt += mk.sum(0)
+    return ss, cnt

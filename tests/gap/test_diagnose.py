@@ -186,6 +186,11 @@ def test_cli_writes_json_and_html(tmp_path):
     # the focused test's training-split gap per coordinate is stored with them, and the decision
     # records whether that test ran (here the family test names the effect, so it did not)
     assert z["train_gap_dims"].shape == z["floor_dims"].shape and np.all(z["train_gap_dims"] > 0)
+    # the nominal model's own discretization error per coordinate, reported and stored
+    assert z["numerics_dims"].shape == z["floor_dims"].shape and np.all(z["numerics_dims"] >= 0)
+    num = data["where"]["numerics"]
+    assert num["refine"] == 4 and list(num["per_dim"]) == list(z["dims"])
+    np.testing.assert_allclose(list(num["per_dim"].values()), z["numerics_dims"], rtol=1e-12)
     assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
     assert data["decision"]["rules"]["focused"] == "off"  # off by default
     # and the decision itself is re-derived from those files without refitting

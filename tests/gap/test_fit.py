@@ -190,3 +190,23 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     if drift:
         assert st["fast"][0] > st["slow"][0]  # drag grows faster than linearly with speed
     assert not drifts(st, DiagnoseConfig(stability_alpha=0.0))  # the switch
+
+
+def test_discretization_error_is_the_models_own_and_shrinks_with_the_step(tmp_path):
+    from ddc.gap.simulate import discretization_error
+
+    m, ds, lay, plant, w, scales = _setup(tmp_path)
+    ss, cnt = discretization_error(plant, w, refine=4)
+    assert ss.shape == cnt.shape == (plant.ny,) and np.all(ss > 0) and np.all(cnt == w.mask.sum((0, 1)))
+    # it never reads the logged outputs
+    ss_nan, _ = discretization_error(plant, w._replace(y=np.full_like(w.y, np.nan)), refine=4)
+    np.testing.assert_array_equal(ss, ss_nan)
+    # a step five times as coarse errs more (semi-implicit Euler: error ~ h, its square ~ h^2)
+    m2 = mujoco.MjModel.from_xml_path(PEND)
+    m2.opt.timestep = 5 * plant.h
+    p2 = get_plant(m2, lay, DT, ds.W, ds.out_qpos, ds.out_qvel)
+    assert p2.n_substeps * 5 == plant.n_substeps
+    ss2, _ = discretization_error(p2, w, refine=4)
+    assert np.all(ss2 > 4.0 * ss), (ss2, ss)
+    with pytest.raises(ValueError, match="refine"):
+        discretization_error(plant, w, refine=1)
