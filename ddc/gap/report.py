@@ -252,9 +252,12 @@ def _html(diag, pngs) -> str:
     parts.append(_img(pngs, "horizon.png"))
     w = d["where"]
     parts.append("<h2>Where</h2><h3>per dimension</h3>")
+    num = (w.get("numerics") or {}).get("over_noise_floor") or {}
     rows = [[e(k), f"{v['onestep_nrmse']:.3g}", f"{v['openloop_nrmse']:.3g}", f"{v['share_of_openloop_error']:.1%}",
-             f"{v['signal_scale']:.3g}", f"{v['noise_std']:.2g}"] for k, v in w["dims"].items()]
-    parts.append(_table(rows, ["dimension", "one-step NRMSE", "open-loop NRMSE", "share", "signal std", "noise std"]))
+             f"{v['signal_scale']:.3g}", f"{v['noise_std']:.2g}",
+             f"{num[k]:.2g}" if num.get(k) is not None else "—"] for k, v in w["dims"].items()]
+    parts.append(_table(rows, ["dimension", "one-step NRMSE", "open-loop NRMSE", "share", "signal std", "noise std",
+                               "timestep error / noise floor"]))
     parts.append("<h3>in time</h3>" + _img(pngs, "time.png"))
     rows = [[e(t["log"]), f"{t['t_start']:.3f}–{t['t_end']:.3f}", f"{t['energy_share']:.1%}",
              f"{t['ratio_to_median']:.3g}", "yes" if t["flagged"] else ""] for t in w["time"]["top"]]

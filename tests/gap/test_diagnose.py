@@ -163,6 +163,7 @@ def test_cli_writes_json_and_html(tmp_path):
     assert any("Savitzky-Golay" in n for n in data["notes"])
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "joint_viscous_damping" in html
+    assert "timestep error / noise floor" in html
     assert (out / "horizon.png").stat().st_size > 1000 and (out / "ranking.png").exists()
     # the per-window held-out errors reproduce the family-adjusted p-values of the decision
     from ddc.gap.fit import maxt_pvalues
