@@ -452,7 +452,7 @@ class Plant:
 
 
 def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: int = 100,
-                         tolerance: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                         tolerance: float = 1e-10, max_windows: int = 256) -> tuple[np.ndarray, np.ndarray]:
     r"""Per output coordinate ``(Σ Δ², Σ mask)`` ``([ny], [ny])`` of the nominal model's own
     numerical error on windows ``w``: :math:`\Delta = \hat y_h - \hat y_{h/r}`, the open-loop
     predictions (MuJoCo C, the nominal model at neutral parameters, the window's logged initial
@@ -461,10 +461,14 @@ def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: 
     any gap that comes from the timestep and solver settings, not from missing physics: a stiff
     position servo at a coarse step is damped numerically, and an effect fitted on it would only
     stand in for the step (rc_car steering, ``docs/gap.md``). Units: those of the outputs, squared.
+    At most ``max_windows`` evenly spaced windows are simulated (a mean per coordinate; long logs
+    would otherwise cost minutes of Python-driven stepping).
     """
     refine = int(refine)
     if refine < 2:
         raise ValueError(f"refine must be >= 2, got {refine}")
+    if w.n > max_windows:
+        w = w.take(np.unique(np.linspace(0, w.n - 1, max_windows).round().astype(int)))
     m0 = plant.mj
     m1 = copy.deepcopy(m0)
     m1.opt.timestep = m0.opt.timestep / refine

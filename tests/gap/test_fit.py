@@ -210,3 +210,6 @@ def test_discretization_error_is_the_models_own_and_shrinks_with_the_step(tmp_pa
     assert np.all(ss2 > 4.0 * ss), (ss2, ss)
     with pytest.raises(ValueError, match="refine"):
         discretization_error(plant, w, refine=1)
+    # long logs are subsampled to evenly spaced windows: the counts say how many entered
+    ss8, cnt8 = discretization_error(plant, w, refine=4, max_windows=8)
+    assert np.all(cnt8 == w.take(np.unique(np.linspace(0, w.n - 1, 8).round().astype(int))).mask.sum((0, 1)))
