@@ -164,7 +164,8 @@ from ddc._json import jsonable
 from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, build_layout
-from ddc.gap.fit import FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue, window_errors
+from ddc.gap.fit import (FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue,
+                         window_errors, window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
 from ddc.gap.simulate import Plant, discretization_error
@@ -604,7 +605,6 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     # the focused test's coordinates come from the training windows only (module docstring)
     m_tr = w_all.mask[tr]
     train_gap_dims = err2_all[tr].sum((0, 1)) / np.maximum(m_tr.sum((0, 1)), 1)
-    ho_count = w_ho.mask.sum(1)  # [N, ny]
     # the nominal model's own discretization error (never reads the logged outputs, so all windows)
     if cfg.numerics_refine:
         t_num = time.time()
@@ -625,9 +625,6 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         notes.append(f"the nominal model's timestep ({plant.h:.3g} s) alone moves its predictions by more than the "
                      f"noise floor in {', '.join(big[:4])}{', ...' if len(big) > 4 else ''} (up to "
                      f"{over.max():.3g}x): part of the gap there is numerical; a smaller timestep removes it")
-
-    def per_dim_windows(err2):
-        return np.asarray(err2, float).sum(1) / np.maximum(ho_count, 1)
 
     # ---- fit candidates
     fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient)
@@ -654,7 +651,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         results[eff] = _entry(fr, lay, e0, e_after, err2_after, err2_0, w_ho.mask, ds, rng, extra)
         results[eff]["_e"] = e_after
         results[eff]["_err2"] = err2_after
-        results[eff]["_ed"] = per_dim_windows(err2_after)
+        results[eff]["_ed"] = window_errors_per_dim(err2_after, w_ho.mask)[0]
     timing["fit_singles_s"] = time.time() - t
 
     singles = [r for r in results.values() if r.get("status") == "fitted"]
@@ -712,10 +709,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     box = prior_box(lay)
-    # the focused test's floor per coordinate: the noise and the nominal model's own numerics
-    f_focus = floor_dims + numerics_dims
-    focus = {"ed0": per_dim_windows(err2_0), "count": ho_count, "dims": ds.dims, "floor_dims": f_focus,
-             "u": focus_weights(train_gap_dims, f_focus, cfg.focus_min_ratio)}
+    focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims, numerics_dims, train_gap_dims,
+                         ds.dims, cfg.focus_min_ratio)
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
@@ -957,6 +952,16 @@ def focus_weights(train_gap_dims, floor_dims, min_ratio: float) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
         u = np.maximum(g / f - min_ratio, 0.0) / f
     return np.where(np.isfinite(u), u, 0.0)
+
+
+def focus_inputs(ed0, count, floor_dims, numerics_dims, train_gap_dims, dims, min_ratio: float) -> dict:
+    """The ``focus`` argument of :func:`decide`, from the nominal per-coordinate held-out errors
+    ``ed0 [N, D]`` and counts ``[N, D]``: the per-coordinate floor is the noise floor plus the
+    nominal model's own discretization error (``numerics_dims``, 0 where not computed), and the
+    weights come from the training gap (:func:`focus_weights`)."""
+    f = np.asarray(floor_dims, float) + np.asarray(numerics_dims, float)
+    return {"ed0": np.asarray(ed0, float), "count": np.asarray(count, float), "dims": dims, "floor_dims": f,
+            "u": focus_weights(train_gap_dims, f, min_ratio)}
 
 
 def focused_errors(ed, u, count=None) -> np.ndarray:
@@ -1389,12 +1394,9 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     # before they were stored cannot run it)
     focus = None
     if all(k in z.files for k in ("ed_before", "ed_count", "floor_dims", "train_gap_dims")):
-        f_focus = np.asarray(z["floor_dims"], float)
-        if "numerics_dims" in z.files:
-            f_focus = f_focus + np.asarray(z["numerics_dims"], float)
-        focus = {"ed0": np.asarray(z["ed_before"], float), "count": np.asarray(z["ed_count"], float),
-                 "floor_dims": f_focus, "dims": [str(d) for d in z["dims"]] if "dims" in z.files else None,
-                 "u": focus_weights(z["train_gap_dims"], f_focus, cfg.focus_min_ratio)}
+        focus = focus_inputs(z["ed_before"], z["ed_count"], z["floor_dims"],
+                             z["numerics_dims"] if "numerics_dims" in z.files else 0.0, z["train_gap_dims"],
+                             [str(d) for d in z["dims"]] if "dims" in z.files else None, cfg.focus_min_ratio)
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:

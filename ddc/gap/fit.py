@@ -62,8 +62,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "paired_pvalue", "maxt_pvalues", "signflip_pvalue",
-           "initial_points"]
+__all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "window_errors_per_dim", "paired_pvalue",
+           "maxt_pvalues", "signflip_pvalue", "initial_points"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,14 @@ def window_errors(plant, theta, w, sig) -> tuple[np.ndarray, np.ndarray]:
     err2 = ((ys - w.y) / sig) ** 2 * w.mask
     e = err2.sum((1, 2)) / np.maximum(w.mask.sum((1, 2)), 1)
     return e, err2
+
+
+def window_errors_per_dim(err2, mask) -> tuple[np.ndarray, np.ndarray]:
+    """``(ed [N, ny], count [N, ny])``: each window's mean normalized squared error per coordinate
+    and its sample count, from ``err2 [N, W, ny]`` (:func:`window_errors`) and ``mask [N, W, ny]``;
+    ``e[n] = sum_d ed[n, d] count[n, d] / sum_d count[n, d]``."""
+    count = np.asarray(mask, float).sum(1)
+    return np.asarray(err2, float).sum(1) / np.maximum(count, 1), count
 
 
 def paired_pvalue(e_before, e_after) -> float:

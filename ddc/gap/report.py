@@ -330,13 +330,12 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
             # the same errors per coordinate, ed[n, d] = mean over the window's samples of that
             # coordinate: e[n] = sum_d ed[n, d] count[n, d] / sum_d count[n, d]. Stored so that a
             # per-coordinate test can be derived later without refitting (the focused test reads them)
-            count = np.asarray(a["mask"], float).sum(1)  # [N, ny]
+            from ddc.gap.fit import window_errors_per_dim
 
             def per_dim(err2):
-                return np.asarray(err2, float).sum(1) / np.maximum(count, 1)
+                return window_errors_per_dim(err2, a["mask"])[0]
 
-            cols["ed_count"] = count
-            cols["ed_before"] = per_dim(a["err2_before"])
+            cols["ed_before"], cols["ed_count"] = window_errors_per_dim(a["err2_before"], a["mask"])
             for k, r in a["results"].items():
                 if r.get("err2") is not None:
                     cols[f"ed_after:{k}"] = per_dim(r["err2"])
