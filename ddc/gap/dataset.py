@@ -8,9 +8,12 @@ normalized by its signal scale :math:`\sigma_d` = std over all logs, floored at
 Windows tile every log with stride ``W`` (non-overlapping, start ``k``, targets ``k+1..k+W``).
 Consecutive windows form *time blocks* (about 10 per log, at least 3 windows each); whole blocks
 are assigned to train or held-out (``heldout_fraction``, evenly spread), so no window straddles
-the split. Blocks that contain a detected event (a brief push) alternate held-out / train, the
-first one held out, so that the held-out score sees events and persistent effects can still be
-learnt from the others.
+the split. Detected events (brief pushes) alternate held-out / train, the first one held out, so
+that the held-out score sees events and persistent effects can still be learnt from the others;
+every block an event overlaps goes to that event's side. (Alternating *blocks* instead split a
+push that straddles a block boundary: cartpole-7-002's push sat 0.04 s in a held-out block and
+0.36 s in the next, forced-train block, so its fitted pulses were scored on held-out windows the
+push barely touched: -0.9 % shrink, answer "none".)
 """
 from __future__ import annotations
 
@@ -183,13 +186,23 @@ def build_dataset(m: mujoco.MjModel, logs: list, *, window_s: float = 0.3, min_W
 
 
 def assign_split(ds: Dataset, heldout_fraction: float = 0.3, event_blocks=()) -> tuple[np.ndarray, np.ndarray]:
-    """Split blocks into (train_windows, heldout_windows) global window indices; marks ``ds.blocks``."""
+    """Split blocks into (train_windows, heldout_windows) global window indices; marks ``ds.blocks``.
+
+    ``event_blocks``: per detected event in time order, the blocks it overlaps (an iterable of
+    ints, or a single int). Event ``k`` sends all its blocks held-out for even ``k``, to train for
+    odd ``k``; a block two events share keeps the side of the first."""
     nb = len(ds.blocks)
     if nb < 2:
         raise ValueError("need at least 2 time blocks to hold one out; give longer logs or a shorter window")
-    ev = sorted(set(int(b) for b in event_blocks))
-    held = set(ev[0::2])
-    train_forced = set(ev[1::2])
+    side: dict[int, bool] = {}  # block -> held out
+    for k, blks in enumerate(event_blocks):
+        for b in sorted({int(blks)} if np.isscalar(blks) else {int(x) for x in blks}):
+            if not 0 <= b < nb:
+                raise ValueError(f"event {k} names block {b}; the dataset has {nb} blocks")
+            side.setdefault(b, k % 2 == 0)
+    ev = sorted(side)
+    held = {b for b, h in side.items() if h}
+    train_forced = {b for b, h in side.items() if not h}
     n_held = max(1, int(round(heldout_fraction * nb)))
     free = [b for b in range(nb) if b not in held and b not in train_forced]
     need = max(0, n_held - len(held))

@@ -558,7 +558,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     e0_all, err2_all = window_errors(plant, theta0, w_all, ds.sig)
     onestep = one_step(plant, ds, theta0)
     host = host_pass(m, ds, onestep)
-    events, ev_note = detect_events(ds, host["tau"], host["tau_scale"])
+    events, ev_note = detect_events(ds, host["tau"], host["tau_scale"], window_err=e0_all)
     notes.append(ev_note)
     contacts = any(bool(np.any(o["ncon"] > 0)) for o in onestep)
     scales = {"tau": host["tau_scale"], "tau_peak": host["tau_peak"], "vel": host["vel_scale"], "Mdiag": host["Mdiag"],
@@ -568,12 +568,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     assert {k: (s.start, s.stop) for k, s in lay.slices.items()} == {k: (s.start, s.stop) for k, s in lay0.slices.items()}
     plant.layout = lay
     theta0 = lay.neutral.copy()
-    # blocks that contain events
-    ev_blocks = set()
-    for e in events:
-        for b, blk in enumerate(ds.blocks):
-            if blk["log_index"] == e["log_index"] and blk["t_start"] <= e["t_end"] and e["t_start"] <= blk["t_end"]:
-                ev_blocks.add(b)
+    # per event (time order), the blocks it overlaps: one event's blocks share a side of the split
+    ev_blocks = [[b for b, blk in enumerate(ds.blocks) if blk["log_index"] == e["log_index"]
+                  and blk["t_start"] <= e["t_end"] and e["t_start"] <= blk["t_end"]] for e in events]
     tr, ho = assign_split(ds, cfg.heldout_fraction, ev_blocks)
     power_note = heldout_power_note(len(ho), cfg.alpha)
     if power_note:

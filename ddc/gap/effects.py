@@ -304,8 +304,12 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     index["sensor_bias"] = [jn_all[j] for j in sb_j]
     applicable["sensor_bias"] = (bool(sb_j), "" if sb_j else "no measured hinge/slide joint")
 
-    # external disturbance: K_EVENTS pulses × (amplitude per dof, centre, width)
+    # external disturbance: K_EVENTS pulses × (amplitude per dof, centre, width). The amplitude box
+    # is ±20 x the larger of the dof's force scale and its inertial scale Mdiag·vel / 0.1 s (the
+    # force that changes its velocity by its RMS in 0.1 s): a floating base's horizontal dofs carry
+    # no actuator and almost no gravity, so the force scale alone boxed a car's 10 N pushes to ±0.12 N
     ev = list(scales.get("events", []))
+    tau_push = np.maximum(tau, Md * vel / 0.1)
     pn, pu, p0, pl, ph = [], [], [], [], []
     dn_all = [_name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[d]), "dof") + (
         f":{d - int(m.jnt_dofadr[m.dof_jntid[d]])}" if int(m.jnt_type[m.dof_jntid[d]]) not in (_HINGE, _SLIDE) else "")
@@ -319,8 +323,8 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
             pn.append(f"pulse{k}.{dn_all[d]}")
             pu.append("N·m|N")
             p0.append(0.0)
-            pl.append(float(-20 * tau[d]))
-            ph.append(float(20 * tau[d]))
+            pl.append(float(-20 * tau_push[d]))
+            ph.append(float(20 * tau_push[d]))
         pn += [f"pulse{k}.t_center", f"pulse{k}.width"]
         pu += ["s", "s"]
         c = 0.5 * (t0 + t1)

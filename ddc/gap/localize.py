@@ -27,6 +27,19 @@ persistent or recurrent (saturation, friction at each reversal, impacts at each 
 none are reported (the diagnosis says so). A 20 ms energy average, used before, missed pushes of
 4.6 N·m on a pendulum whose implied-force noise peaks were as large.
 
+The implied force differentiates noisy velocities; on a floating base in contact the wheels or
+feet take up most of a push and the noise of all dofs enters the energy, so a push can stay below
+the threshold there (rc_car-7-018: two 10 N pushes peaked at 0.39 and 0.93 of the acceptance level).
+The nominal *open-loop* window errors (``window_err``, each window simulated from its logged
+start) integrate the push instead: its windows stand out as a separate population. A run of
+consecutive windows is also an event when each of its windows has at least ``ol_ratio`` (50)
+times the median window error and the smallest such window at least ``ol_separation`` (5) times
+the largest other window: persistent effects that exceed the ratio in some windows (saturation,
+a car's ground friction) give a continuum of window errors, not a gap (benchmark seed 8 and rc_car
+seed 7: the four pushes' windows were 12 to 243 times the largest other window; saturation and
+ground friction at most 2.5 times; no gap-free case had a window at 50 times its median). Such an
+event spans its windows, and the same rarity rules apply to all events together.
+
 Regimes (per measured hinge/slide joint)
 ----------------------------------------
 velocity sign (``|q̇| > v_stick``), sticking (``|q̇| ≤ v_stick = max(0.02·rms(q̇), 3·noise)``) vs
@@ -143,11 +156,12 @@ def _robust(x):
     return med, mad
 
 
-def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, avg_s: float = 0.1, accept: float = 2.0,
-                  max_event_s: float = 2.0, max_fraction: float = 0.10,
-                  min_peak: float = 0.02) -> tuple[list, str]:
-    """Brief pushes: ``(events, note)``; each event ``{log, t_start, t_end, g_start, g_end, peak_force}``
-    (rules in the module docstring)."""
+def detect_events(ds, taus, tau_scale, *, window_err=None, kappa: float = 25.0, avg_s: float = 0.1,
+                  accept: float = 2.0, max_event_s: float = 2.0, max_fraction: float = 0.10,
+                  min_peak: float = 0.02, ol_ratio: float = 50.0, ol_separation: float = 5.0) -> tuple[list, str]:
+    """Brief pushes: ``(events, note)``; each event ``{log, t_start, t_end, g_start, g_end,
+    peak_force_rel, mean_force, source}`` (rules in the module docstring). ``window_err``: the
+    nominal open-loop error of every window of ``ds`` ``[n_windows]`` (optional)."""
     dt = ds.dt
     k = max(3, int(round(avg_s / dt)))
     gap = int(round(0.1 / dt))
@@ -186,7 +200,8 @@ def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, avg_s: float = 0.
                           "t_start": float(t[a2]), "t_end": float(t[b2 + 1]),
                           "g_start": float(ds.tglob[li][a2]), "g_end": float(ds.tglob[li][b2 + 1]),
                           "peak_force_rel": peak, "energy": float(np.sum(E[a2:b2 + 1])),
-                          "mean_force": (tau[a2:b2 + 1].mean(0)).tolist()})
+                          "mean_force": (tau[a2:b2 + 1].mean(0)).tolist(), "source": "implied_force"})
+    cands += _window_events(ds, taus, tau_scale, window_err, cands, k, ol_ratio, ol_separation)
     if not cands:
         return [], "no time-localized event in the residual"
     dur = sum(c["t_end"] - c["t_start"] for c in cands)
@@ -196,6 +211,49 @@ def detect_events(ds, taus, tau_scale, *, kappa: float = 25.0, avg_s: float = 0.
                     f"the residual is persistent or recurrent, not a few brief events")
     ev = sorted(cands, key=lambda c: c["g_start"])
     return ev, f"{len(ev)} time-localized event(s)"
+
+
+def _window_events(ds, taus, tau_scale, window_err, found, k_avg: int, ratio: float, separation: float) -> list:
+    """Events from the nominal open-loop window errors (module docstring): runs of consecutive
+    windows each at least ``ratio`` x the median, the smallest at least ``separation`` x the
+    largest other window; runs that overlap an event in ``found`` are left to it."""
+    if window_err is None:
+        return []
+    e = np.asarray(window_err, float)
+    if e.shape != (ds.n_windows,):
+        raise ValueError(f"window_err has shape {e.shape}; the dataset has {ds.n_windows} windows")
+    ok = np.isfinite(e)
+    if ok.sum() < 3:
+        return []
+    med = float(np.median(e[ok]))
+    hot = ok & (e >= ratio * max(med, 1e-300))
+    if not hot.any() or hot.all() or e[hot].min() < separation * e[ok & ~hot].max():
+        return []
+    out = []
+    idx = np.flatnonzero(hot)
+    runs = [[idx[0], idx[0]]]
+    for g in idx[1:]:
+        same = ds.win_log[g] == ds.win_log[runs[-1][1]] and g == runs[-1][1] + 1
+        if same:
+            runs[-1][1] = g
+        else:
+            runs.append([g, g])
+    for a, b in runs:
+        li = int(ds.win_log[a])
+        tau, t = taus[li], ds.logs[li].time
+        i0, i1 = int(ds.win_start[a]), min(int(ds.win_start[b]) + ds.W, len(t) - 1)
+        g0, g1 = float(ds.tglob[li][i0]), float(ds.tglob[li][i1])
+        if any(c["log_index"] == li and c["g_start"] <= g1 and g0 <= c["g_end"] for c in found):
+            continue
+        seg = tau[i0:min(i1, len(tau))]
+        ta = np.stack([_movavg(seg[:, j], k_avg) for j in range(seg.shape[1])], 1) if len(seg) else seg
+        out.append({"log": ds.logs[li].name, "log_index": li, "i_start": i0, "i_end": i1 - 1,
+                    "t_start": float(t[i0]), "t_end": float(t[i1]), "g_start": g0, "g_end": g1,
+                    "peak_force_rel": float(np.max(np.abs(ta) / tau_scale)) if len(seg) else 0.0,
+                    "energy": float(np.sum(e[a:b + 1])), "mean_force": seg.mean(0).tolist() if len(seg) else
+                    [0.0] * tau.shape[1], "source": "open_loop_windows",
+                    "window_ratio": float(e[a:b + 1].min() / max(med, 1e-300))})
+    return out
 
 
 def horizon_curves(err2, mask, dims) -> dict:

@@ -278,3 +278,24 @@ def test_saturation_starts_include_one_motor_at_a_time():
     single = [tuple(p) for p in pts[1:] if p[0] != p[1]]
     assert len(common) == 4
     assert sorted(single) == sorted([(f, 1.0) for f in (0.6, 0.35, 0.1)] + [(1.0, f) for f in (0.6, 0.35, 0.1)])
+
+
+def test_pulse_box_covers_pushes_on_unactuated_floating_base_dofs():
+    # a free base's horizontal dofs have no actuator and almost no gravity load: the force scale
+    # alone (1e-3 here) boxed a car's 10 N pushes to a fraction of a newton (rc_car-7-018)
+    m = mujoco.MjModel.from_xml_path(str(asset("rc_car.xml")))
+    nv = m.nv
+    tau = np.full(nv, 1e-3)
+    Md = np.full(nv, 2.0)
+    vel = np.full(nv, 1.0)
+    scales = {"tau": tau, "vel": vel, "Mdiag": Md, "fmax": np.ones(m.nu), "dt": 0.01, "contacts": True,
+              "events": [(6.0, 6.6)]}
+    lay = build_layout(m, scales, [])
+    s = lay.slices["external_disturbance"]
+    lo, hi = lay.lo[s.start:s.start + nv], lay.hi[s.start:s.start + nv]
+    np.testing.assert_allclose(hi, 20 * 2.0 * 1.0 / 0.1)  # 20 x Mdiag·vel / 0.1 s = 400 N
+    np.testing.assert_allclose(lo, -hi)
+    assert lay.lo[s.start + nv] <= 6.3 <= lay.hi[s.start + nv]  # the centre may sit anywhere in the event
+    # where the force scale is larger it still sets the box
+    lay2 = build_layout(m, {**scales, "tau": np.full(nv, 50.0)}, [])
+    np.testing.assert_allclose(lay2.hi[s.start:s.start + nv], 20 * 50.0)

@@ -1,4 +1,6 @@
 """Where: time localization of a brief push, regime signature of dry friction, joint localization."""
+from types import SimpleNamespace
+
 import mujoco
 import numpy as np
 import pytest
@@ -111,3 +113,42 @@ def test_missing_force_localized_on_the_right_joint(tmp_path):
     assert where["joints"]["elbow"]["share"] > 0.8, where["joints"]
     assert where["bodies"]["fore"]["share"] > 0.8
     assert where["actuators"]["elbow_motor"]["share"] > 0.8
+
+
+def _fake_ds(n_windows=50, W=30, dt=0.01, nv=3):
+    T = n_windows * W + 1
+    t = np.arange(T) * dt
+    return SimpleNamespace(dt=dt, W=W, n_windows=n_windows, logs=[SimpleNamespace(name="log", time=t)],
+                           tglob=[t], win_log=np.zeros(n_windows, int), win_start=np.arange(n_windows) * W), T
+
+
+def test_open_loop_window_events_need_a_separate_population():
+    ds, T = _fake_ds()
+    rng = np.random.default_rng(0)
+    taus = [rng.normal(size=(T - 1, 3))]  # implied force: pure noise, no event of its own
+    err = 0.9 + 0.2 * rng.random(50)  # median ~1: the values below are ratios to the median
+    err[[20, 21]] = [133.0, 59.0]  # a push over two windows (rc_car-7-018's window errors)
+    err[35] = 4.9
+    ev, note = detect_events(ds, taus, np.ones(3), window_err=err)
+    assert len(ev) == 1, note
+    e = ev[0]
+    assert e["source"] == "open_loop_windows" and e["t_start"] == pytest.approx(6.0) and e["t_end"] == pytest.approx(6.6)
+    assert len(e["mean_force"]) == 3 and e["window_ratio"] > 50
+    # without the window errors, or with a continuum of large windows (saturation), no event
+    assert detect_events(ds, taus, np.ones(3))[0] == []
+    cont = err.copy()
+    cont[[5, 12, 30]] = [40.0, 80.0, 25.0]  # 59 / 40 < 5: not a separate population
+    assert detect_events(ds, taus, np.ones(3), window_err=cont)[0] == []
+    with pytest.raises(ValueError, match="window_err"):
+        detect_events(ds, taus, np.ones(3), window_err=err[:10])
+
+
+def test_open_loop_window_event_inside_an_implied_force_event_is_not_duplicated():
+    ds, T = _fake_ds()
+    rng = np.random.default_rng(1)
+    tau = rng.normal(size=(T - 1, 3))
+    tau[610:640, 0] += 60.0  # a push the implied force sees (t = 6.1-6.4 s)
+    err = 1.0 + rng.random(50)
+    err[20] = 500.0
+    ev, note = detect_events(ds, [tau], np.ones(3), window_err=err)
+    assert len(ev) == 1 and ev[0]["source"] == "implied_force", note
