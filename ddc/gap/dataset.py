@@ -200,7 +200,6 @@ def assign_split(ds: Dataset, heldout_fraction: float = 0.3, event_blocks=()) ->
             if not 0 <= b < nb:
                 raise ValueError(f"event {k} names block {b}; the dataset has {nb} blocks")
             side.setdefault(b, k % 2 == 0)
-    ev = sorted(side)
     held = {b for b, h in side.items() if h}
     train_forced = {b for b, h in side.items() if not h}
     n_held = max(1, int(round(heldout_fraction * nb)))
@@ -214,7 +213,7 @@ def assign_split(ds: Dataset, heldout_fraction: float = 0.3, event_blocks=()) ->
         held.discard(max(held))
     for b, blk in enumerate(ds.blocks):
         blk["split"] = "heldout" if b in held else "train"
-        blk["has_event"] = b in ev
+        blk["has_event"] = b in side
     ho = np.array([w for b in sorted(held) for w in ds.blocks[b]["windows"]], int)
     tr = np.array([w for b in range(nb) if b not in held for w in ds.blocks[b]["windows"]], int)
     return tr, ho

@@ -150,6 +150,23 @@ def _movavg(x, k):
     return c
 
 
+def _movavg_cols(x, k):
+    """:func:`_movavg` of every column of ``x`` ``[T, n]``."""
+    return np.stack([_movavg(x[:, j], k) for j in range(x.shape[1])], 1) if len(x) else x
+
+
+def _runs(idx, max_step: int, group=None) -> list:
+    """``[[first, last], ...]`` of sorted indices ``idx``: a run goes on while the next index is at
+    most ``max_step`` past its last one (and, given ``group``, has the same ``group[i]``)."""
+    runs = [[idx[0], idx[0]]]
+    for i in idx[1:]:
+        if i - runs[-1][1] <= max_step and (group is None or group[i] == group[runs[-1][1]]):
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return runs
+
+
 def _robust(x):
     med = float(np.median(x))
     mad = float(np.median(np.abs(x - med))) * 1.4826
@@ -170,7 +187,7 @@ def detect_events(ds, taus, tau_scale, *, window_err=None, kappa: float = 25.0, 
     total_T = 0
     for li, tau in enumerate(taus):
         total_T += len(tau)
-        ta = np.stack([_movavg(tau[:, j], k) for j in range(tau.shape[1])], 1) if len(tau) else tau
+        ta = _movavg_cols(tau, k)
         z = np.zeros_like(ta)
         for j in range(ta.shape[1]):
             med, mad = _robust(ta[:, j])
@@ -181,15 +198,8 @@ def detect_events(ds, taus, tau_scale, *, window_err=None, kappa: float = 25.0, 
         above = E > thr
         if not above.any():
             continue
-        idx = np.flatnonzero(above)
-        runs = [[idx[0], idx[0]]]
-        for i in idx[1:]:
-            if i - runs[-1][1] <= gap:
-                runs[-1][1] = i
-            else:
-                runs.append([i, i])
         t = ds.logs[li].time
-        for a, b in runs:
+        for a, b in _runs(np.flatnonzero(above), gap):
             if E[a:b + 1].max() < accept * thr:
                 continue
             a2, b2 = max(0, a - pad), min(len(E) - 1, b + pad)
@@ -230,28 +240,19 @@ def _window_events(ds, taus, tau_scale, window_err, found, k_avg: int, ratio: fl
     if not hot.any() or hot.all() or e[hot].min() < separation * e[ok & ~hot].max():
         return []
     out = []
-    idx = np.flatnonzero(hot)
-    runs = [[idx[0], idx[0]]]
-    for g in idx[1:]:
-        same = ds.win_log[g] == ds.win_log[runs[-1][1]] and g == runs[-1][1] + 1
-        if same:
-            runs[-1][1] = g
-        else:
-            runs.append([g, g])
-    for a, b in runs:
+    for a, b in _runs(np.flatnonzero(hot), 1, group=ds.win_log):
         li = int(ds.win_log[a])
         tau, t = taus[li], ds.logs[li].time
         i0, i1 = int(ds.win_start[a]), min(int(ds.win_start[b]) + ds.W, len(t) - 1)
         g0, g1 = float(ds.tglob[li][i0]), float(ds.tglob[li][i1])
         if any(c["log_index"] == li and c["g_start"] <= g1 and g0 <= c["g_end"] for c in found):
             continue
-        seg = tau[i0:min(i1, len(tau))]
-        ta = np.stack([_movavg(seg[:, j], k_avg) for j in range(seg.shape[1])], 1) if len(seg) else seg
+        seg = tau[i0:min(i1, len(tau))]  # never empty: a window starts at least W samples before the end
         out.append({"log": ds.logs[li].name, "log_index": li, "i_start": i0, "i_end": i1 - 1,
                     "t_start": float(t[i0]), "t_end": float(t[i1]), "g_start": g0, "g_end": g1,
-                    "peak_force_rel": float(np.max(np.abs(ta) / tau_scale)) if len(seg) else 0.0,
-                    "energy": float(np.sum(e[a:b + 1])), "mean_force": seg.mean(0).tolist() if len(seg) else
-                    [0.0] * tau.shape[1], "source": "open_loop_windows",
+                    "peak_force_rel": float(np.max(np.abs(_movavg_cols(seg, k_avg)) / tau_scale)),
+                    "energy": float(np.sum(e[a:b + 1])), "mean_force": seg.mean(0).tolist(),
+                    "source": "open_loop_windows",
                     "window_ratio": float(e[a:b + 1].min() / max(med, 1e-300))})
     return out
 
