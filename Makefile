@@ -18,13 +18,13 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q
+	$(BIN)/python -m pytest -n 2 --dist loadgroup -q
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q -m "not gpu"
+	$(BIN)/python -m pytest -n 2 --dist loadgroup -q -m "not gpu"
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q -m "slow"
+	$(BIN)/python -m pytest -n 2 --dist loadgroup -q -m "slow"
 
 demo: $(STAMP)
 	$(BIN)/python -m ddc.cli demo

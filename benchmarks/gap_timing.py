@@ -42,7 +42,8 @@ def _child(case_dir: str, out_dir: str) -> int:
     """The timed process: load the case, diagnose with the default config, write the report."""
     from ddc.gap import benchmark as B
 
-    B.default_diagnose(B.load_case(case_dir), Path(out_dir), {}, html=True)
+    # progress bars on: they go to the case's diagnose log (see main), and show the stage reached.
+    B.default_diagnose(B.load_case(case_dir), Path(out_dir), {"progress": True}, html=True)
     return 0
 
 
@@ -95,8 +96,12 @@ def main(argv=None) -> int:
             load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
             print(f"[gap_timing] {system} ({args.duration:g} s log, {mode} cache) ...", flush=True)
             t0 = time.time()
-            r = subprocess.run([sys.executable, "-m", "benchmarks.gap_timing", "--child", str(g.case_dir), str(ddir)],
-                               cwd=ROOT, env=env, capture_output=True, text=True)
+            # The child's output goes to a file, not a pipe, so a run killed from outside (a device
+            # deadline) still leaves its progress lines: which stage it reached and when.
+            log = g.case_dir / f"diagnose_{mode}.log"
+            with open(log, "w") as fh:
+                r = subprocess.run([sys.executable, "-m", "benchmarks.gap_timing", "--child", str(g.case_dir), str(ddir)],
+                                   cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT, text=True)
             wall = time.time() - t0
             row = {"system": system, "case": spec.case_id, "truth": truth, "cache": mode, "log_s": args.duration,
                    "samples": int(g.labels["n_samples"]), "cache_entries_before": cached, "wall_s": wall, "load_avg_1min": load,
@@ -106,7 +111,7 @@ def main(argv=None) -> int:
                 row.update(best_effect=d["best_effect"], timing=d.get("timing", {}),
                            heldout_blocks=len([b for b in d["splits"]["blocks"] if b["split"] == "heldout"]))
             else:
-                row["stderr_tail"] = r.stderr[-2000:]
+                row["stderr_tail"] = log.read_text()[-2000:]
             rows.append(row)
             print(f"[gap_timing] {system} {mode}: {wall:.1f} s (rc={r.returncode}, answer "
                   f"{row.get('best_effect', '-')}, truth {truth})", flush=True)

@@ -1,5 +1,5 @@
 """BraxAdapter: brax's wrappers (vmap / episode / auto-reset) accept it, actions are rescaled
-onto the env bounds, and a tiny PPO run (and, slow, APG) trains end to end with finite metrics.
+onto the env bounds, and (slow) tiny PPO and APG runs train end to end with finite metrics.
 
 The pendulum here uses one Euler step per control step (h = 0.05 s): these tests check the
 interface, and the cheaper physics keeps brax's compiles short on the CPU box.
@@ -63,6 +63,7 @@ def test_brax_training_wrappers_autoreset():
     assert "cos" in s0.metrics and "episode_metrics" in s0.info
 
 
+@pytest.mark.slow  # ~55 s of brax compiles on the CI box; the wrappers test above keeps the interface in `make test`
 def test_ppo_tiny_run_end_to_end():
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo

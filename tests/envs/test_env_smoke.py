@@ -1,10 +1,12 @@
 """Smoke test of EVERY registered environment (``ddc.envs.names()``, colleagues' robots too):
-reset and one step under ``jit`` + ``vmap`` (batch 2), finite outputs, determinism for a fixed
-key, declared sizes, fixed ``info`` keys and the ``pack``/``unpack`` round trip.
+reset and one step under ``jit``, finite outputs, determinism for a fixed key, declared sizes,
+fixed ``info`` keys and the ``pack``/``unpack`` round trip.
 
-One compiled function per environment (module-scoped fixture), with XLA's default options:
-turning the backend optimizations off halves the compile of small models but made the
-``jaco`` step run for minutes on this CPU.
+One compiled reset and one compiled step per environment (module-scoped fixture; the conftest
+keeps each environment's tests on one xdist worker), with XLA's default options: turning the
+backend optimizations off halves the compile of small models but made the ``jaco`` step run for
+minutes on this CPU. The same checks under ``vmap`` (a batch of 2 whose rows must equal the
+unbatched calls) compile each model once more, 20-60 % more per model, and are ``slow``.
 """
 import jax
 import jax.numpy as jnp
@@ -31,20 +33,18 @@ def _test_actions(env) -> np.ndarray:
 @pytest.fixture(scope="module", params=NAMES)
 def run(request):
     env = envs.make(request.param)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    key = jax.random.PRNGKey(7)
+    act = jnp.asarray(_test_actions(env)[0])
 
-    def f(keys, actions):
-        s0 = jax.vmap(env.reset)(keys)
-        s1 = jax.vmap(env.step)(s0, actions)
-        x1 = jax.vmap(env.pack)(s1.data)
-        x1_rt = jax.vmap(lambda x: env.pack(env.unpack(x)))(x1)
-        return s0, s1, x1, x1_rt
+    def once():
+        s0 = reset(key)
+        s1 = step(s0, act)
+        x1 = env.pack(s1.data)
+        return jax.block_until_ready((s0, s1, x1, env.pack(env.unpack(x1))))
 
-    fn = jax.jit(f)
-    keys = jax.random.split(jax.random.PRNGKey(7), 2)
-    acts = jnp.asarray(_test_actions(env))
-    first = jax.block_until_ready(fn(keys, acts))
-    second = jax.block_until_ready(fn(keys, acts))
-    return env, first, second
+    first = once()
+    return env, first, once()
 
 
 def test_classic_envs_registered():
@@ -54,9 +54,9 @@ def test_classic_envs_registered():
 
 def test_declared_sizes(run):
     env, (s0, s1, x1, _), _ = run
-    assert s0.obs.shape == (2, env.obs_size) and s1.obs.shape == (2, env.obs_size)
-    assert s1.reward.shape == (2,) and s1.done.shape == (2,)
-    assert x1.shape == (2, env.x_size)
+    assert s0.obs.shape == (env.obs_size,) and s1.obs.shape == (env.obs_size,)
+    assert s1.reward.shape == () and s1.done.shape == ()
+    assert x1.shape == (env.x_size,)
     assert env.action_low.shape == env.action_high.shape == (env.action_size,)
     assert np.all(env.action_low <= env.action_high)
     assert env.dt > 0 and isinstance(env.n_substeps, int)
@@ -102,3 +102,27 @@ def test_planar_arm_assets_match_generator():
     for n in ARM_SIZES:
         assert asset(f"planar_arm_{n}.xml").read_text() == planar_arm_xml(n), (
             f"assets/planar_arm_{n}.xml is stale: run python -m ddc.envs.planar_arm")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_jit_vmap_rows_equal_unbatched_calls(name):
+    """``vmap`` over a batch of 2 (two keys, two actions): each row equals the unbatched call."""
+    env = envs.make(name)
+
+    def f(keys, actions):
+        s0 = jax.vmap(env.reset)(keys)
+        s1 = jax.vmap(env.step)(s0, actions)
+        return s0, s1, jax.vmap(env.pack)(s1.data)
+
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    acts = jnp.asarray(_test_actions(env))
+    s0, s1, x1 = jax.jit(f)(keys, acts)
+    assert x1.shape == (2, env.x_size) and s1.reward.shape == (2,) and bool(tree_finite(x1))
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    for i in range(2):
+        r0 = reset(keys[i])
+        r1 = step(r0, acts[i])
+        for a, b in zip(jax.tree_util.tree_leaves((r0.obs, r1.obs, r1.reward, env.pack(r1.data))),
+                        jax.tree_util.tree_leaves((s0.obs[i], s1.obs[i], s1.reward[i], x1[i]))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-12)

@@ -150,11 +150,11 @@ def test_hopper_jumps_under_extension_torque():
 
 # ------------------------------------------------------------------------------- gradients
 # Tracing one differentiated 10-step rollout costs ~10 s of CPU even with a warm compile cache,
-# so the default run keeps one case per family; the rest are `slow`.
+# so the default run keeps one case per family (~50 s each on the CI box); the rest are `slow`.
 GRAD_CASES = [
-    ("pendulum", {}, True),
     ("double_pendulum", {}, False),  # with dry friction: finite and nonzero only
-    ("planar_arm_2", {}, True),
+    ("planar_arm_2", {}, True),  # two hinges: covers the pendulum's one, which is slow
+    pytest.param("pendulum", {}, True, marks=pytest.mark.slow),
     pytest.param("double_pendulum", {"frictionloss": 0.0}, True, marks=pytest.mark.slow),
     pytest.param("planar_arm_3", {}, True, marks=pytest.mark.slow),
     pytest.param("planar_arm_4", {}, True, marks=pytest.mark.slow),
