@@ -218,6 +218,11 @@ class DiagnoseConfig:
       is reported in ``where["numerics"]`` and added to the focused test's per-coordinate floor.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
+    fit_workers: candidate fits run in this many threads at once (0: one per CPU core the
+      process may use, at most 4). One fit's compiled MJX calls keep about one core busy, and
+      the fits are independent, so on the 2-core CPU two at a time nearly halve the fitting
+      stage; the answer is the same for any value (each fit is deterministic; the entries are
+      built in the library's order afterwards).
     """
 
     effects: tuple = EFFECT_NAMES
@@ -260,6 +265,7 @@ class DiagnoseConfig:
     mapping: str | None = None
     resample: bool = False
     progress: bool = True
+    fit_workers: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -268,6 +274,8 @@ class DiagnoseConfig:
             raise ValueError(f"config.effects has unknown effect(s) {bad}; known: {list(EFFECT_NAMES)}")
         if self.gradient not in ("jacfwd", "fd"):
             raise ValueError(f"config.gradient={self.gradient!r}; expected 'jacfwd' or 'fd'")
+        if not (isinstance(self.fit_workers, int) and self.fit_workers >= 0):
+            raise ValueError(f"config.fit_workers={self.fit_workers!r} must be an int >= 0 (0: one per core)")
         if not 0.05 <= self.heldout_fraction <= 0.7:
             raise ValueError(f"config.heldout_fraction={self.heldout_fraction} must be in [0.05, 0.7]")
 
@@ -359,6 +367,46 @@ def get_plant(m, layout, dt, W, out_qpos, out_qvel) -> Plant:
     else:
         pl.layout = layout
     return pl
+
+
+def fit_workers(n: int = 0) -> int:
+    """Threads for the candidate fits: ``n``, or for ``n = 0`` the CPU cores this process may use
+    (``os.sched_getaffinity``), at most 4."""
+    if n > 0:
+        return int(n)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (macOS, Windows)
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 4))
+
+
+def _map_threads(fn, items, workers: int, bar=None) -> dict:
+    """``{item: fn(item)}``, ``workers`` calls at a time in threads (jitted calls release the GIL);
+    the first exception is raised once the running calls end. ``bar``: a tqdm bar to advance."""
+    out = {}
+    if workers <= 1 or len(items) <= 1:
+        for it in items:
+            out[it] = fn(it)
+            if bar is not None:
+                bar.update(1)
+    else:
+        from concurrent.futures import ThreadPoolExecutor, as_completed
+
+        with ThreadPoolExecutor(max_workers=workers) as ex:
+            futs = {ex.submit(fn, it): it for it in items}
+            try:
+                for f in as_completed(futs):
+                    out[futs[f]] = f.result()
+                    if bar is not None:
+                        bar.update(1)
+            except BaseException:
+                for f in futs:
+                    f.cancel()  # the queued fits; the running ones end before the error propagates
+                raise
+    if bar is not None:
+        bar.close()
+    return out
 
 
 def _progress(enabled):
@@ -630,20 +678,26 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     fits: dict[str, FitResult] = {}
     todo = [e for e in cfg.effects]
     t = time.time()
-    bar = prog(todo, desc="fitting effects") if prog else todo
-    for eff in bar:
+
+    def fit_one(eff):
+        if eff == "external_disturbance":
+            return _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg)
+        idx = _free_idx(lay, eff)
+        fr = fit_candidate(plant, lay, eff, (eff,), idx, w_tr, ds.sig, fcfg,
+                           starts=initial_points(lay, eff, idx, scales), x0_noise=x0n, seed=cfg.seed)
+        return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
+
+    applicable = [e for e in todo if lay.applicable[e][0]]
+    done = _map_threads(fit_one, applicable, fit_workers(cfg.fit_workers),
+                        bar=prog(total=len(applicable), desc="fitting effects") if prog else None)
+    # the entries (their bootstrap draws use the shared rng) in the library's order, whatever
+    # order the fits finished in: the answer does not depend on the thread count
+    for eff in todo:
         ok, why = lay.applicable[eff]
         if not ok:
             results[eff] = {"effect": eff, "status": "not_applicable", "reason": why}
             continue
-        if eff == "external_disturbance":
-            fr, e_after, err2_after, extra = _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg)
-        else:
-            idx = _free_idx(lay, eff)
-            fr = fit_candidate(plant, lay, eff, (eff,), idx, w_tr, ds.sig, fcfg,
-                               starts=initial_points(lay, eff, idx, scales), x0_noise=x0n, seed=cfg.seed)
-            e_after, err2_after = window_errors(plant, fr.theta, w_ho, ds.sig)
-            extra = {}
+        fr, e_after, err2_after, extra = done[eff]
         fits[eff] = fr
         results[eff] = _entry(fr, lay, e0, e_after, err2_after, err2_0, w_ho.mask, ds, rng, extra)
         results[eff]["_e"] = e_after

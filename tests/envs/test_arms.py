@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+import _contract as C  # tests/envs is on sys.path (pytest rootdir-relative import)
 import ddc.envs
 from ddc.envs.arms import ArmEnv
 from ddc.envs.base import State
@@ -42,11 +43,12 @@ def arm(request):
     s0 = _host_reset(env, jax.random.PRNGKey(0))
     step = jax.jit(env.step)  # a Python loop over probes: vmap would add ~60 % compile time
     s1 = [step(s0, jnp.asarray(a)) for a in acts]
-    return request.param, env, s0, acts, jax.tree_util.tree_map(lambda *x: jnp.stack(x), *s1)
+    again = step(s0, jnp.asarray(acts[0]))  # the smoke contract's determinism check
+    return request.param, env, s0, acts, jax.tree_util.tree_map(lambda *x: jnp.stack(x), *s1), (s1[0], again)
 
 
 def test_reset_and_step(arm):
-    robot, env, s0, acts, s1 = arm
+    robot, env, s0, acts, s1, _ = arm
     n = env.mj_model.nq
     assert isinstance(env, ArmEnv) and env.action_size == n == env.chain.n
     assert s0.obs.shape == (2 * n + 6,) == (env.obs_size,)
@@ -66,10 +68,16 @@ def test_reset_and_step(arm):
     np.testing.assert_allclose(s1.reward[0], -np.linalg.norm(s1.obs[0, 2 * n + 3:]), atol=1e-5)
 
 
+def test_env_contract(arm):
+    """The every-environment smoke contract (tests/envs/_contract.py), on this module's compiled step."""
+    _, env, s0, _, _, (s1, again) = arm
+    C.check_all(env, s0, s1, again)
+
+
 def test_torque_moves_expected_joint(arm):
     r"""Torque on actuator j changes q along column j of M^{-1}: from rest, semi-implicit Euler gives
     Δq ≈ h² N(N+1)/2 · M^{-1} e_j τ_j after N substeps (gravity cancels against the zero-torque run)."""
-    robot, env, s0, acts, s1 = arm
+    robot, env, s0, acts, s1, _ = arm
     m = env.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = env.q_home

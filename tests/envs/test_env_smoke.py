@@ -8,6 +8,8 @@ backend optimizations off halves the compile of small models but made the ``jaco
 minutes on this CPU. The same checks under ``vmap`` (a batch of 2 whose rows must equal the
 unbatched calls) compile each model once more, 20-60 % more per model, and are ``slow``.
 """
+import importlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,9 +18,16 @@ import pytest
 import ddc.envs as envs
 from ddc._types import tree_finite
 
+import _contract as C  # tests/envs is on sys.path (pytest rootdir-relative import)
+
 NAMES = envs.names()
 CLASSIC = ["pendulum", "pendulum_friction", "double_pendulum", "cartpole_friction", "cube", "quadrotor",
            "hopper", "planar_arm_2", "planar_arm_3", "planar_arm_4", "planar_arm_5"]
+# Environments whose own test module compiles their step and runs the contract (tests/envs/_contract.py)
+# on its states: here they are `slow` (30-50 s of compile each on the CI box, for checks already made).
+DEDICATED = {"jaco": "test_arms", "panda": "test_arms", "ur5": "test_arms", "rc_car": "test_rc_car",
+             "solo12": "test_solo12", "spot": "test_spot"}
+PARAMS = [pytest.param(n, marks=pytest.mark.slow) if n in DEDICATED else n for n in NAMES]
 
 
 def _test_actions(env) -> np.ndarray:
@@ -30,7 +39,7 @@ def _test_actions(env) -> np.ndarray:
     return np.stack([mid + quarter, mid - quarter])
 
 
-@pytest.fixture(scope="module", params=NAMES)
+@pytest.fixture(scope="module", params=PARAMS)
 def run(request):
     env = envs.make(request.param)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
@@ -52,47 +61,43 @@ def test_classic_envs_registered():
     assert not missing, f"classic environments not registered: {missing}"
 
 
+def test_every_environment_meets_the_contract_in_the_fast_suite():
+    """Each registered environment is smoke-tested here, or its DEDICATED module runs the contract."""
+    for name, mod in DEDICATED.items():
+        assert name in NAMES, f"DEDICATED names {name!r}, which is not registered"
+        m = importlib.import_module(mod)
+        assert hasattr(m, "test_env_contract"), f"{mod} must define test_env_contract for {name}"
+
+
 def test_declared_sizes(run):
-    env, (s0, s1, x1, _), _ = run
-    assert s0.obs.shape == (env.obs_size,) and s1.obs.shape == (env.obs_size,)
-    assert s1.reward.shape == () and s1.done.shape == ()
-    assert x1.shape == (env.x_size,)
-    assert env.action_low.shape == env.action_high.shape == (env.action_size,)
-    assert np.all(env.action_low <= env.action_high)
-    assert env.dt > 0 and isinstance(env.n_substeps, int)
+    env, (s0, s1, _, _), _ = run
+    C.sizes(env, s0, s1)
 
 
 def test_finite(run):
-    _, (s0, s1, x1, _), _ = run
-    for what, tree in (("reset obs", s0.obs), ("step obs", s1.obs), ("reward", s1.reward),
-                       ("qpos", s1.data.qpos), ("qvel", s1.data.qvel), ("x", x1)):
-        assert bool(tree_finite(tree)), f"non-finite {what}"
+    env, (s0, s1, _, _), _ = run
+    C.finite(env, s0, s1)
 
 
 def test_deterministic(run):
     _, first, second = run
-    for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(second)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    C.deterministic(first, second)
 
 
 def test_step_changes_state(run):
     env, (s0, s1, _, _), _ = run
-    t0, t1 = np.asarray(s0.data.time), np.asarray(s1.data.time)
-    np.testing.assert_allclose(t1 - t0, env.dt, rtol=1e-6)
+    C.time_advances(env, s0, s1)
 
 
 def test_info_keys_fixed(run):
     _, (s0, s1, _, _), _ = run
-    assert set(s0.info) == set(s1.info)
-    assert jax.tree_util.tree_structure(s0) == jax.tree_util.tree_structure(s1)
-    for k in s0.info:
-        a, b = jax.tree_util.tree_leaves(s0.info[k]), jax.tree_util.tree_leaves(s1.info[k])
-        assert [(x.shape, x.dtype) for x in a] == [(y.shape, y.dtype) for y in b], k
+    C.info_keys_fixed(s0, s1)
 
 
 def test_pack_unpack_roundtrip(run):
-    _, (_, _, x1, x1_rt), _ = run
+    env, (_, s1, x1, x1_rt), _ = run
     np.testing.assert_array_equal(np.asarray(x1), np.asarray(x1_rt))
+    C.pack_roundtrip(env, s1)
 
 
 def test_planar_arm_assets_match_generator():

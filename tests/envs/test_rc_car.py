@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+import _contract as C  # tests/envs is on sys.path (pytest rootdir-relative import)
 import ddc.envs
 from ddc.envs.base import State
 from ddc.envs.rc_car import RCCarEnv, car_state, slip_angle
@@ -37,7 +38,9 @@ def runs():
     env = ddc.envs.make("rc_car")
     step = jax.jit(env.step)
     s0 = _host_reset(env, jax.random.PRNGKey(0))
-    out = {}
+    nominal = {"geom_friction": env.mjx_model.geom_friction}
+    a = jnp.array([0.5, 0.1])
+    out = {"contract": (s0, step(s0, a, nominal), step(s0, a, nominal))}  # the smoke contract (test_env_contract)
     for name, (mu, thr, steer) in SCENARIOS.items():
         params = {"geom_friction": env.mjx_model.geom_friction.at[env.floor_geom, 0].set(mu)}
         s, obs, beta = s0, [], []
@@ -47,6 +50,12 @@ def runs():
             beta.append(float(s.info["slip_angle"]))
         out[name] = (np.array(obs), np.degrees(np.array(beta)), s)
     return env, out
+
+
+def test_env_contract(runs):
+    """The every-environment smoke contract (tests/envs/_contract.py), on this module's compiled step."""
+    env, out = runs
+    C.check_all(env, *out["contract"])
 
 
 def test_spaces_and_state(runs):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+import _contract as C  # tests/envs is on sys.path (pytest rootdir-relative import)
 import ddc._paths
 import ddc.envs
 from ddc.envs.base import State
@@ -39,7 +40,9 @@ def _host_reset(env, key):
 def runs():
     env = _PDHold()
     step = jax.jit(env.step)
-    out = {}
+    s0 = _host_reset(env, jax.random.PRNGKey(0))
+    hold = jnp.ones(12)
+    out = {"contract": (s0, step(s0, hold), step(s0, hold))}  # the smoke contract (test_env_contract)
     for name, g in (("hold", 1.0), ("limp", 0.0)):
         s = _host_reset(env, jax.random.PRNGKey(0))
         traj = []
@@ -64,6 +67,13 @@ def test_mass_and_dimensions():
     assert np.linalg.norm(thigh[[0, 2]]) == pytest.approx(0.16)  # upper-leg length
     feet = [d.geom_xpos[m.geom(f"{leg}_foot").id][2] - m.geom(f"{leg}_foot").size[0] for leg in ("FL", "FR", "HL", "HR")]
     np.testing.assert_allclose(feet, 0.001, atol=2e-4)  # standing pose: feet 1 mm above the floor
+
+
+def test_env_contract(runs):
+    """The every-environment smoke contract (tests/envs/_contract.py), on this module's compiled step
+    (of a subclass whose only change is the action-to-torque map)."""
+    env, out = runs
+    C.check_all(env, *out["contract"])
 
 
 def test_stands_with_pd_hold_and_falls_without(runs):

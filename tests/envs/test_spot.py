@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+import _contract as C  # tests/envs is on sys.path (pytest rootdir-relative import)
 import ddc.envs
 from ddc._paths import asset
 from ddc.envs import _locomotion as loco
@@ -140,6 +141,15 @@ def test_jit_vmap_shapes_and_finite(env, sim):
     for name, a in (("obs", obs), ("reward", rew), ("qpos", qpos), ("qvel", qvel), ("x", x)):
         assert np.all(np.isfinite(np.asarray(a))), f"non-finite {name}"
     np.testing.assert_allclose(np.asarray(sT.data.time), T_STAND * env.dt, rtol=1e-9)
+
+
+def test_env_contract(env, sim):
+    """The every-environment smoke contract (tests/envs/_contract.py) on each row of this module's
+    jit(vmap) run: reset, then T_STAND steps. No repeat of the same call, so no determinism check
+    here (``test_state_is_markov`` steps a copied state and compares)."""
+    s0, sT, _ = sim[0]
+    for i in range(2):
+        C.check_all(env, C.row(s0, i), C.row(sT, i), n_steps=T_STAND)
 
 
 def test_standing_still_with_zero_command(sim):
