@@ -38,12 +38,13 @@ TARGET_S = 120.0
 STAGES = ("build_s", "localize_s", "fit_singles_s", "fit_pairs_s", "blackbox_s", "stability_s")
 
 
-def _child(case_dir: str, out_dir: str) -> int:
+def _child(case_dir: str, out_dir: str, fit_workers: int = 0) -> int:
     """The timed process: load the case, diagnose with the default config, write the report."""
     from ddc.gap import benchmark as B
 
     # progress bars on: they go to the case's diagnose log (see main), and show the stage reached.
-    B.default_diagnose(B.load_case(case_dir), Path(out_dir), {"progress": True}, html=True)
+    B.default_diagnose(B.load_case(case_dir), Path(out_dir), {"progress": True, "fit_workers": fit_workers},
+                       html=True)
     return 0
 
 
@@ -63,10 +64,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", choices=("cold", "warm", "both"), default="both")
     ap.add_argument("--quick", action="store_true", help="pendulum, 12 s log, warm cache only")
-    ap.add_argument("--child", nargs=2, metavar=("CASE_DIR", "OUT_DIR"), help=argparse.SUPPRESS)
+    ap.add_argument("--fit-workers", default="0",
+                    help="DiagnoseConfig.fit_workers, comma-separated to time several side by side (default 0: one per core)")
+    ap.add_argument("--child", nargs=3, metavar=("CASE_DIR", "OUT_DIR", "FIT_WORKERS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        return _child(*args.child)
+        return _child(args.child[0], args.child[1], int(args.child[2]))
     if args.quick:
         args.systems, args.duration, args.cache = "pendulum", 12.0, "warm"
     from ddc.gap import benchmark as B
@@ -80,30 +83,33 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     modes = ("cold", "warm") if args.cache == "both" else (args.cache,)
+    workers = [int(w) for w in str(args.fit_workers).split(",") if w != ""]
+    if not workers or min(workers) < 0:
+        ap.error(f"--fit-workers must be integers >= 0, got {args.fit_workers!r}")
     rows = []
     for system in systems:
         spec, g = _case(system, args.seed, args.duration, out)
         truth = "+".join(e["name"] for e in g.labels["effects"])
         cache = out / "jax_cache" / system
-        for mode in modes:
+        for nw, mode in [(w, m) for w in workers for m in modes]:  # side by side: same case, same machine
             if mode == "cold" and cache.exists():
                 shutil.rmtree(cache)
             cache.mkdir(parents=True, exist_ok=True)
             cached = sum(1 for _ in cache.iterdir())  # 0: this run compiles everything, whatever --cache says
-            ddir = g.case_dir / f"diagnosis_{mode}"
+            ddir = g.case_dir / f"diagnosis_{mode}_w{nw}"
             env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT),
                    "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
             load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-            print(f"[gap_timing] {system} ({args.duration:g} s log, {mode} cache) ...", flush=True)
+            print(f"[gap_timing] {system} ({args.duration:g} s log, {mode} cache, fit_workers={nw}) ...", flush=True)
             t0 = time.time()
             # The child's output goes to a file, not a pipe, so a run killed from outside (a device
             # deadline) still leaves its progress lines: which stage it reached and when.
-            log = g.case_dir / f"diagnose_{mode}.log"
+            log = g.case_dir / f"diagnose_{mode}_w{nw}.log"
             with open(log, "w") as fh:
-                r = subprocess.run([sys.executable, "-m", "benchmarks.gap_timing", "--child", str(g.case_dir), str(ddir)],
+                r = subprocess.run([sys.executable, "-m", "benchmarks.gap_timing", "--child", str(g.case_dir), str(ddir), str(nw)],
                                    cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT, text=True)
             wall = time.time() - t0
-            row = {"system": system, "case": spec.case_id, "truth": truth, "cache": mode, "log_s": args.duration,
+            row = {"system": system, "case": spec.case_id, "truth": truth, "cache": mode, "fit_workers": nw, "log_s": args.duration,
                    "samples": int(g.labels["n_samples"]), "cache_entries_before": cached, "wall_s": wall, "load_avg_1min": load,
                    "rc": r.returncode, "within_target": bool(r.returncode == 0 and wall <= TARGET_S)}
             if r.returncode == 0:
@@ -113,7 +119,7 @@ def main(argv=None) -> int:
             else:
                 row["stderr_tail"] = log.read_text()[-2000:]
             rows.append(row)
-            print(f"[gap_timing] {system} {mode}: {wall:.1f} s (rc={r.returncode}, answer "
+            print(f"[gap_timing] {system} {mode} fit_workers={nw}: {wall:.1f} s (rc={r.returncode}, answer "
                   f"{row.get('best_effect', '-')}, truth {truth})", flush=True)
     res = {"target_s": TARGET_S, "duration_s": args.duration, "seed": args.seed, "rows": rows,
            "all_within_target": all(r["within_target"] for r in rows), "meta": B._meta(),
@@ -122,14 +128,15 @@ def main(argv=None) -> int:
     lines = ["# gap diagnosis wall time, full library", "",
              f"{args.duration:g} s logs; target <= {TARGET_S:g} s on the 2-core CPU; machine: "
              f"{res['meta']['cpu_count']} CPUs ({res['meta']['machine']}, {res['meta']['node']}).", "",
-             "| system | case (truth) | cache (entries before) | samples | wall [s] | within target | answer | "
+             "| system | case (truth) | cache (entries before) | fit workers | samples | wall [s] | within target | answer | "
              + " | ".join(s[:-2] for s in STAGES) + " | load avg |",
-             "| --- " * (8 + len(STAGES)) + "|"]
+             "| --- " * (9 + len(STAGES)) + "|"]
     for r in rows:
         t = r.get("timing", {})
         load = "-" if r["load_avg_1min"] is None else f"{r['load_avg_1min']:.2f}"
         stages = " | ".join(f"{t[s]:.1f}" if isinstance(t.get(s), (int, float)) else "-" for s in STAGES)
-        lines.append(f"| {r['system']} | {r['case']} ({r['truth']}) | {r['cache']} ({r['cache_entries_before']}) | {r['samples']} | "
+        lines.append(f"| {r['system']} | {r['case']} ({r['truth']}) | {r['cache']} ({r['cache_entries_before']}) | "
+                     f"{r['fit_workers'] or 'auto'} | {r['samples']} | "
                      f"{r['wall_s']:.1f} | {'yes' if r['within_target'] else 'NO'} | {r.get('best_effect', 'error')} | "
                      f"{stages} | {load} |")
     lines += ["", "Stage times are the diagnosis' own (`diagnosis.json[\"timing\"]`); the wall time adds "
@@ -150,7 +157,7 @@ def _plot(rows, path: Path) -> None:
     if not ok:
         return
     fig, ax = plt.subplots(figsize=(4.5 + 1.0 * len(ok), 4.0))
-    labels = [f"{r['system']}\n{r['cache']}" for r in ok]
+    labels = [f"{r['system']}\n{r['cache']}, w={r['fit_workers'] or 'auto'}" for r in ok]
     bottom = [0.0] * len(ok)
     for s in STAGES:
         v = [float(r["timing"].get(s) or 0.0) for r in ok]

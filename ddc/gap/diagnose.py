@@ -369,7 +369,7 @@ def get_plant(m, layout, dt, W, out_qpos, out_qvel) -> Plant:
     return pl
 
 
-def fit_workers(n: int = 0) -> int:
+def _fit_threads(n: int = 0) -> int:
     """Threads for the candidate fits: ``n``, or for ``n = 0`` the CPU cores this process may use
     (``os.sched_getaffinity``), at most 4."""
     if n > 0:
@@ -382,9 +382,17 @@ def fit_workers(n: int = 0) -> int:
 
 
 def _map_threads(fn, items, workers: int, bar=None) -> dict:
-    """``{item: fn(item)}``, ``workers`` calls at a time in threads (jitted calls release the GIL);
-    the first exception is raised once the running calls end. ``bar``: a tqdm bar to advance."""
+    """``{item: fn(item)}``: the first item alone, then ``workers`` calls at a time in threads
+    (jitted calls release the GIL); the first exception is raised once the running calls end.
+    ``bar``: a tqdm bar to advance."""
     out = {}
+    if workers > 1 and len(items) > 1:
+        # the first call alone: the candidates share most compiled simulators, and two threads
+        # compiling the same function at once would each pay for it
+        out[items[0]] = fn(items[0])
+        if bar is not None:
+            bar.update(1)
+        items = items[1:]
     if workers <= 1 or len(items) <= 1:
         for it in items:
             out[it] = fn(it)
@@ -688,7 +696,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
 
     applicable = [e for e in todo if lay.applicable[e][0]]
-    done = _map_threads(fit_one, applicable, fit_workers(cfg.fit_workers),
+    done = _map_threads(fit_one, applicable, _fit_threads(cfg.fit_workers),
                         bar=prog(total=len(applicable), desc="fitting effects") if prog else None)
     # the entries (their bootstrap draws use the shared rng) in the library's order, whatever
     # order the fits finished in: the answer does not depend on the thread count
