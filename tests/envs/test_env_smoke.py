@@ -27,7 +27,10 @@ CLASSIC = ["pendulum", "pendulum_friction", "double_pendulum", "cartpole_frictio
 # on its states: here they are `slow` (30-50 s of compile each on the CI box, for checks already made).
 DEDICATED = {"jaco": "test_arms", "panda": "test_arms", "ur5": "test_arms", "rc_car": "test_rc_car",
              "solo12": "test_solo12", "spot": "test_spot"}
-PARAMS = [pytest.param(n, marks=pytest.mark.slow) if n in DEDICATED else n for n in NAMES]
+# planar_arm_3..5 come from the generator that makes planar_arm_2 (ddc.envs.planar_arm; the assets are
+# pinned to it by test_planar_arm_assets_match_generator), so the fast suite smoke-tests n = 2 only.
+FAMILY = {"planar_arm_3": "planar_arm_2", "planar_arm_4": "planar_arm_2", "planar_arm_5": "planar_arm_2"}
+PARAMS = [pytest.param(n, marks=pytest.mark.slow) if n in DEDICATED or n in FAMILY else n for n in NAMES]
 
 
 def _test_actions(env) -> np.ndarray:
@@ -62,7 +65,10 @@ def test_classic_envs_registered():
 
 
 def test_every_environment_meets_the_contract_in_the_fast_suite():
-    """Each registered environment is smoke-tested here, or its DEDICATED module runs the contract."""
+    """Each registered environment is smoke-tested here, or its DEDICATED module runs the contract,
+    or it is a FAMILY member of a smoke-tested environment built by the same generator."""
+    for name, base in FAMILY.items():
+        assert name in NAMES and base in NAMES and base not in DEDICATED and base not in FAMILY, (name, base)
     for name, mod in DEDICATED.items():
         assert name in NAMES, f"DEDICATED names {name!r}, which is not registered"
         m = importlib.import_module(mod)
