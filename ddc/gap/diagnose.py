@@ -386,28 +386,25 @@ def _map_threads(fn, items, workers: int, bar=None) -> dict:
     (jitted calls release the GIL); the first exception is raised once the running calls end.
     ``bar``: a tqdm bar to advance."""
     out = {}
-    if workers > 1 and len(items) > 1:
-        # the first call alone: the candidates share most compiled simulators, and two threads
-        # compiling the same function at once would each pay for it
-        out[items[0]] = fn(items[0])
+
+    def done(it, value):
+        out[it] = value
         if bar is not None:
             bar.update(1)
-        items = items[1:]
-    if workers <= 1 or len(items) <= 1:
-        for it in items:
-            out[it] = fn(it)
-            if bar is not None:
-                bar.update(1)
-    else:
+
+    # the first call alone: the candidates share most compiled simulators, and two threads
+    # compiling the same function at once would each pay for it
+    head, rest = (items[:1], items[1:]) if workers > 1 else (items, [])
+    for it in head:
+        done(it, fn(it))
+    if rest:
         from concurrent.futures import ThreadPoolExecutor, as_completed
 
         with ThreadPoolExecutor(max_workers=workers) as ex:
-            futs = {ex.submit(fn, it): it for it in items}
+            futs = {ex.submit(fn, it): it for it in rest}
             try:
                 for f in as_completed(futs):
-                    out[futs[f]] = f.result()
-                    if bar is not None:
-                        bar.update(1)
+                    done(futs[f], f.result())
             except BaseException:
                 for f in futs:
                     f.cancel()  # the queued fits; the running ones end before the error propagates

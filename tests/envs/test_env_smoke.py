@@ -51,9 +51,7 @@ def run(request):
 
     def once():
         s0 = reset(key)
-        s1 = step(s0, act)
-        x1 = env.pack(s1.data)
-        return jax.block_until_ready((s0, s1, x1, env.pack(env.unpack(x1))))
+        return jax.block_until_ready((s0, step(s0, act)))
 
     first = once()
     return env, first, once()
@@ -76,12 +74,12 @@ def test_every_environment_meets_the_contract_in_the_fast_suite():
 
 
 def test_declared_sizes(run):
-    env, (s0, s1, _, _), _ = run
+    env, (s0, s1), _ = run
     C.sizes(env, s0, s1)
 
 
 def test_finite(run):
-    env, (s0, s1, _, _), _ = run
+    env, (s0, s1), _ = run
     C.finite(env, s0, s1)
 
 
@@ -91,18 +89,17 @@ def test_deterministic(run):
 
 
 def test_step_changes_state(run):
-    env, (s0, s1, _, _), _ = run
+    env, (s0, s1), _ = run
     C.time_advances(env, s0, s1)
 
 
 def test_info_keys_fixed(run):
-    _, (s0, s1, _, _), _ = run
+    _, (s0, s1), _ = run
     C.info_keys_fixed(s0, s1)
 
 
 def test_pack_unpack_roundtrip(run):
-    env, (_, s1, x1, x1_rt), _ = run
-    np.testing.assert_array_equal(np.asarray(x1), np.asarray(x1_rt))
+    env, (_, s1), _ = run
     C.pack_roundtrip(env, s1)
 
 
