@@ -6,7 +6,7 @@
 # Usage: GAP_SYSTEMS=pendulum,cartpole,arm GAP_SEEDS="0 1 2" GAP_PROCS=15 bash scripts/gap_cases.sh ROOT
 #   GAP_ONLY=id,id,... restricts the cases and gives their priority order (all of the seeds' cases, sorted,
 #   otherwise; an id no seed has is an error); GAP_CPP cores per process (1); GAP_CORE0 first core (0), so
-#   that two runs side by side use disjoint cores.
+#   that two runs side by side use disjoint cores; GAP_DURATION log length [s] (default: the system's).
 #   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
 set -u
 ROOT=${1:?output root}
@@ -14,11 +14,12 @@ SYS=${GAP_SYSTEMS:-pendulum,cartpole,arm}
 SEEDS=${GAP_SEEDS:-0}
 CPP=${GAP_CPP:-1}
 CORE0=${GAP_CORE0:-0}
+DUR=${GAP_DURATION:-}
 PROCS=${GAP_PROCS:-$(( ($(nproc) - CORE0) / CPP ))}
 mkdir -p "$ROOT"
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1
 for s in $SEEDS; do
-  python3 -m benchmarks.gap_benchmark --systems "$SYS" --seed "$s" --generate-only --out "$ROOT/seed$s" --no-progress \
+  python3 -m benchmarks.gap_benchmark --systems "$SYS" --seed "$s" --generate-only --out "$ROOT/seed$s" --no-progress ${DUR:+--duration "$DUR"} \
     > "$ROOT/gen$s.log" 2>&1 || { echo "generation of seed $s failed"; tail -n 5 "$ROOT/gen$s.log"; exit 1; }
 done
 # one job per (seed, case), round-robin over seeds so that every seed advances together
