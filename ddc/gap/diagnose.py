@@ -381,10 +381,10 @@ def _fit_threads(n: int = 0) -> int:
     return max(1, min(cores, 4))
 
 
-def _map_threads(fn, items, workers: int, bar=None) -> dict:
-    """``{item: fn(item)}``: the first item alone, then ``workers`` calls at a time in threads
-    (jitted calls release the GIL); the first exception is raised once the running calls end.
-    ``bar``: a tqdm bar to advance."""
+def _map_threads(fn, items, workers: int, bar=None, first_alone: bool = True) -> dict:
+    """``{item: fn(item)}``: the first item alone (``first_alone``), then ``workers`` calls at a time
+    in threads (jitted calls release the GIL); the first exception is raised once the running calls
+    end. ``bar``: a tqdm bar to advance."""
     out = {}
 
     def done(it, value):
@@ -394,7 +394,7 @@ def _map_threads(fn, items, workers: int, bar=None) -> dict:
 
     # the first call alone: the candidates share most compiled simulators, and two threads
     # compiling the same function at once would each pay for it
-    head, rest = (items[:1], items[1:]) if workers > 1 else (items, [])
+    head, rest = (items, []) if workers <= 1 else (items[:1], items[1:]) if first_alone else ([], items)
     for it in head:
         done(it, fn(it))
     if rest:
@@ -772,7 +772,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     b0 = dec["best"]
     if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
             and b0["effect"] != "external_disturbance"):
-        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed)
+        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed,
+                                            _fit_threads(cfg.fit_workers))
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
@@ -1387,8 +1388,9 @@ def window_speeds(y, mask, dims, sig, weights: dict | None = None) -> np.ndarray
     return np.sqrt(per @ wv)
 
 
-def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict:
-    """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w``.
+def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers: int = 1) -> dict:
+    """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w`` (the
+    two refits in ``workers`` threads: the full fit has compiled what they call).
 
     Speed of a window: :func:`window_speeds` with :func:`stability_weights` (the speed of the dofs
     that carry a per-dof effect; else all measured velocities normalized by their scales).
@@ -1404,12 +1406,12 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed) -> dict
     idx = fr.idx
     out = {"split": "speed", "split_weights": wts, "names": [lay.names[i] for i in idx],
            "n_windows": [int(half), int(w.n - half)], "speed_median": float(np.median(speed))}
-    th, sd = [], []
-    for sub in (order[:half], order[half:]):
-        f = fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(sub)), ds.sig, fcfg,
-                          starts=[fr.s], x0_noise=x0n, seed=seed)
-        th.append(f.theta[idx] - lay.neutral[idx])
-        sd.append(np.nan_to_num(np.asarray(f.sd, float), nan=np.inf))
+    subs = (order[:half], order[half:])
+    refit = _map_threads(lambda k: fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(subs[k])), ds.sig,
+                                                 fcfg, starts=[fr.s], x0_noise=x0n, seed=seed),
+                         [0, 1], workers, first_alone=False)
+    th = [refit[k].theta[idx] - lay.neutral[idx] for k in (0, 1)]
+    sd = [np.nan_to_num(np.asarray(refit[k].sd, float), nan=np.inf) for k in (0, 1)]
     diff = np.abs(th[0] - th[1])
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()

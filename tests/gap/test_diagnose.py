@@ -66,13 +66,15 @@ def test_in_library_effect_named(tmp_path, effect, fields, name, truth):
 
 
 def test_answer_does_not_depend_on_the_fit_thread_count(tmp_path):
-    """fit_workers=1 and 3 (three fits at once on this 2-core box): the same ranking to the bit."""
+    """fit_workers=1 and 3 (three fits at once on this 2-core box): the same ranking to the bit,
+    and the same regime-stability refits (its two halves run in threads too)."""
     log = _log(tmp_path, "vd", dur=8.0, seed=4, fields={"dof_damping": [0.02 + 0.3]})
     effs = ("joint_viscous_damping", "armature", "actuator_gain")
-    kw = dict(effects=effs, blackbox=False, stability_alpha=0.0, numerics_refine=0)
+    kw = dict(effects=effs, blackbox=False, numerics_refine=0)
     one, three = (diagnose(PEND, [log], _cfg(fit_workers=n, **kw)) for n in (1, 3))
     assert one.best_effect == three.best_effect == "joint_viscous_damping", one.summary()
-    keys = ("effect", "params", "params_ci", "gap_after", "shrink", "p_value")
+    assert one.ranking[0]["stability"]["slow"] != one.ranking[0]["stability"]["fast"]  # two distinct refits
+    keys = ("effect", "params", "params_ci", "gap_after", "shrink", "p_value", "stability")
     assert [{k: r.get(k) for k in keys} for r in one.ranking] == [{k: r.get(k) for k in keys} for r in three.ranking]
     with pytest.raises(ValueError, match="fit_workers"):
         DiagnoseConfig(fit_workers=-1)
@@ -83,6 +85,7 @@ def test_map_threads_returns_every_item_and_raises_a_fits_error():
 
     assert _map_threads(lambda x: x * x, [3, 1, 2], 2) == {1: 1, 2: 4, 3: 9}
     assert _map_threads(lambda x: x * x, [3, 1, 2], 1) == {1: 1, 2: 4, 3: 9}
+    assert _map_threads(lambda x: x * x, [3, 1, 2], 2, first_alone=False) == {1: 1, 2: 4, 3: 9}
     with pytest.raises(ZeroDivisionError):
         _map_threads(lambda x: 1 / x, [1, 0, 2], 2)
 
