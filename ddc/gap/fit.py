@@ -26,7 +26,10 @@ noise std of the measured initial coordinates) the fit applies a one-step SIMEX 
 Stefanski 1994): add fresh noise of the same size to the initial states (``simex_draws`` draws),
 take one Gauss–Newton step from the optimum on each — the change of the optimum when the noise
 variance doubles, i.e. the bias to first order in σ² — and subtract the mean step. Its Monte-Carlo
-error and half its size are added to the standard deviation.
+error and half its size are added to the standard deviation. The step is a local, first-order
+correction: when it raises the training cost by more than twice what the Gauss–Newton model
+:math:`2 g^\top d + d^\top J^\top J d` predicts (+ 0.1 %), the cost is not quadratic there
+(backlash impacts, a saturation edge) and the uncorrected optimum is kept, with a warning.
 
 Uncertainty
 -----------
@@ -258,6 +261,16 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
     return pts
 
 
+def simex_step_ok(cost: float, cost_new: float, g, A, d, *, factor: float = 2.0, slack: float = 1e-3):
+    r"""Whether a correction step ``d`` [p] from a least-squares optimum is inside the region where the
+    cost :math:`c = r^\top r` is locally quadratic: the rise :math:`c(s + d) - c(s)` is at most
+    ``factor`` × the Gauss–Newton prediction :math:`2 g^\top d + d^\top A d` (``g = Jᵀr``,
+    ``A = JᵀJ`` at ``s``) plus ``slack`` × ``cost``. Returns ``(ok, predicted_rise)``."""
+    d = np.asarray(d, float)
+    rise = max(float(2.0 * np.asarray(g, float) @ d + d @ np.asarray(A, float) @ d), 0.0)
+    return bool(cost_new <= cost + factor * rise + slack * cost), rise
+
+
 def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, theta_base=None,
                   starts=None, x0_noise=None, simex_draws: int = 3, seed: int = 0) -> FitResult:
     """Fit the entries ``idx`` of θ on windows ``w`` (see module docstring)."""
@@ -374,9 +387,19 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         bias = steps.mean(0)
         s_corr = np.clip(s - bias, 0.0, 1.0)
         simex = {"bias": bias * width, "sd": steps.std(0, ddof=1) / math.sqrt(simex_draws) * width
-                 if simex_draws > 1 else np.zeros(p)}
-        s = s_corr
-        cost = cost_of(s)
+                 if simex_draws > 1 else np.zeros(p), "applied": True}
+        # The correction is a first-order step, valid where the cost is locally quadratic. Where it
+        # is not (backlash impacts, a saturation edge), a small step can wreck the fit: arm-12-014's
+        # backlash went from 10.4 to 34.1, above the neutral 33.9. Keep the uncorrected optimum when
+        # the cost rises by more than twice the Gauss-Newton model's prediction (+ 0.1 % slack).
+        c_corr = cost_of(s_corr)
+        ok, rise_pred = simex_step_ok(cost, c_corr, J0.T @ r0, A0, s_corr - s)
+        if ok:
+            s, cost = s_corr, c_corr
+        else:
+            simex["applied"] = False
+            warnings.append(f"errors-in-variables correction not applied: the cost rose {c_corr - cost:.3g} where its "
+                            f"local quadratic model predicts {rise_pred:.3g} (a nonsmooth cost)")
     # uncertainty at the optimum
     theta = _to_theta(layout, idx, base, s)
     sd = np.full(p, np.inf)
@@ -419,7 +442,9 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     from scipy import stats
     zq = float(stats.t.ppf(0.975, max(int(np.sum(w.weight > 0)) - p, 1)))  # t quantile, clusters - p dof
     if simex is not None:
-        warnings_simex = {"bias_removed": simex["bias"].tolist(), "mc_sd": simex["sd"].tolist()}
+        warnings_simex = {"bias_removed": (simex["bias"] if simex["applied"] else 0 * simex["bias"]).tolist(),
+                          "bias_estimated": simex["bias"].tolist(), "mc_sd": simex["sd"].tolist(),
+                          "applied": simex["applied"]}
     else:
         warnings_simex = None
     return FitResult(name=name, effects=tuple(effects), idx=idx, theta=theta, s=s, cost_start=float(c0),

@@ -7,7 +7,8 @@ from ddc._paths import asset
 from ddc.gap.dataset import build_dataset
 from ddc.gap.diagnose import _free_idx, get_plant
 from ddc.gap.effects import build_layout
-from ddc.gap.fit import FitConfig, fit_candidate, initial_points, maxt_pvalues, paired_pvalue, signflip_pvalue
+from ddc.gap.fit import (FitConfig, fit_candidate, initial_points, maxt_pvalues, paired_pvalue, signflip_pvalue,
+                         simex_step_ok)
 from ddc.gap.localize import host_pass
 from ddc.gap.logs import load_log, save_npz
 from ddc.gap.synth import excitation, simulate_log
@@ -61,6 +62,27 @@ def test_recovery_within_ci(tmp_path, eff, fields, truth):
     assert fr.ci_lo[0] <= truth <= fr.ci_hi[0], (eff, est, fr.ci_lo, fr.ci_hi)
     assert fr.ci_hi[0] - fr.ci_lo[0] < 0.2 * truth  # and the interval is informative
     assert fr.cost < 0.05 * fr.cost_start
+    assert fr.simex["applied"], fr.warnings  # a smooth cost keeps the errors-in-variables correction
+
+
+def test_simex_step_ok_accepts_a_quadratic_cost_and_rejects_a_rugged_one():
+    rng = np.random.default_rng(0)
+    J, y = rng.standard_normal((40, 3)), rng.standard_normal(40)
+    s0 = np.linalg.lstsq(J, y, rcond=None)[0]  # the optimum of c(s) = |J s - y|^2
+    d = np.array([0.3, -0.2, 0.1])
+
+    def c(s, jump=0.0):
+        r = J @ s - y
+        return float(r @ r) + jump * float(np.any(np.abs(s - s0) > 0.25))  # an impact beyond 0.25 (the rise is 5.9 here)
+
+    g, A = J.T @ (J @ s0 - y), J.T @ J
+    ok, rise = simex_step_ok(c(s0), c(s0 + d), g, A, d)
+    assert ok and rise == pytest.approx(c(s0 + d) - c(s0), rel=1e-9)  # exact for a quadratic
+    # a cost with an impact the Jacobian at s0 does not see: the same step is refused
+    assert not simex_step_ok(c(s0, 50.0), c(s0 + d, 50.0), g, A, d)[0]
+    # a step of the right size for the quadratic model passes at twice its prediction, not beyond
+    assert simex_step_ok(1.0, 1.0 + 1.9 * rise, g, A, d, slack=0.0)[0]
+    assert not simex_step_ok(1.0, 1.0 + 2.1 * rise, g, A, d, slack=0.0)[0]
 
 
 def test_no_effect_gives_neutral_estimate(tmp_path):
