@@ -394,7 +394,12 @@ def _map_threads(fn, items, workers: int, bar=None, first_alone: bool = True) ->
 
     # the first call alone: the candidates share most compiled simulators, and two threads
     # compiling the same function at once would each pay for it
-    head, rest = (items, []) if workers <= 1 else (items[:1], items[1:]) if first_alone else ([], items)
+    if workers <= 1:
+        head, rest = items, []
+    elif first_alone:
+        head, rest = items[:1], items[1:]
+    else:
+        head, rest = [], items
     for it in head:
         done(it, fn(it))
     if rest:
@@ -693,7 +698,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
 
     applicable = [e for e in todo if lay.applicable[e][0]]
-    done = _map_threads(fit_one, applicable, _fit_threads(cfg.fit_workers),
+    workers = _fit_threads(cfg.fit_workers)
+    done = _map_threads(fit_one, applicable, workers,
                         bar=prog(total=len(applicable), desc="fitting effects") if prog else None)
     # the entries (their bootstrap draws use the shared rng) in the library's order, whatever
     # order the fits finished in: the answer does not depend on the thread count
@@ -772,8 +778,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     b0 = dec["best"]
     if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
             and b0["effect"] != "external_disturbance"):
-        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed,
-                                            _fit_threads(cfg.fit_workers))
+        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers)
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
