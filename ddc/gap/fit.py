@@ -334,12 +334,23 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
                     break
         return r, J
 
+    # The Jacobian at the optimum is needed up to three times (the LM loop's last, rejected step;
+    # the SIMEX base point; the covariance): evaluate it once per point. On rc_car one evaluation
+    # costs 2-10 s. The memo holds the training windows' Jacobian only, never a SIMEX draw's.
+    memo = {"s": None}
+
+    def jacobian_at(s):
+        if memo["s"] is None or not np.array_equal(memo["s"], s):
+            memo["r"], memo["J"] = jacobian(s)
+            memo["s"] = np.array(s, float)
+        return memo["r"], memo["J"]
+
     if p == 0:
         status = "no_parameters"
     for it in range(1, cfg.max_iter + 1):
         if p == 0:
             break
-        r, J = jacobian(s)
+        r, J = jacobian_at(s)
         g = J.T @ r
         A = J.T @ J
         dA = np.diag(A).copy()
@@ -362,7 +373,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         dec = (cost - c_new) / max(cost, 1e-300)
         s, cost = s_new, c_new
         lam = max(lam / 4.0, 1e-9)
-        if dec < cfg.rtol or np.max(np.abs(s_new - (s - 0))) < 0:
+        if dec < cfg.rtol:
             status = "converged"
             break
     # errors-in-variables correction (SIMEX, one Gauss-Newton step per draw; see module docstring)
@@ -370,7 +381,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     if x0_noise is not None and p and simex_draws > 0:
         oq, nq_, ov, nv_ = x0_noise
         rng = np.random.default_rng(seed)
-        r0, J0 = jacobian(s)
+        r0, J0 = jacobian_at(s)
         A0 = J0.T @ J0
         reg = 1e-12 * np.eye(p) * max(np.trace(A0), 1e-300)
         step0 = -np.linalg.lstsq(A0 + reg, J0.T @ r0, rcond=None)[0]  # what is left of the convergence
@@ -405,7 +416,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     sd = np.full(p, np.inf)
     cond = math.inf
     if p:
-        r, J = jacobian(s)
+        r, J = jacobian_at(s)
         A = J.T @ J
         N, Wn, ny = w.y.shape
         Jw = J.reshape(N, Wn * ny, p)

@@ -1,4 +1,7 @@
 """Recovery of known parameters on clean synthetic data (MuJoCo C), inside the reported CI."""
+from types import SimpleNamespace
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 import pytest
@@ -235,3 +238,78 @@ def test_discretization_error_is_the_models_own_and_shrinks_with_the_step(tmp_pa
     # long logs are subsampled to evenly spaced windows: the counts say how many entered
     ss8, cnt8 = discretization_error(plant, w, refine=4, max_windows=8)
     assert np.all(cnt8 == w.take(np.unique(np.linspace(0, w.n - 1, 8).round().astype(int))).mask.sum((0, 1)))
+
+
+class _Windows(NamedTuple):
+    """The fields of ``ddc.gap.dataset`` windows that ``fit_candidate`` reads, plus a design ``X``."""
+    y: np.ndarray  # [N, W, ny]
+    mask: np.ndarray  # [N, W, ny]
+    weight: np.ndarray  # [N]
+    qpos0: np.ndarray  # [N, 1]
+    qvel0: np.ndarray  # [N, 1]
+    X: np.ndarray  # [N, W, ny, P]
+
+    @property
+    def n(self):
+        return self.y.shape[0]
+
+
+class _LinearPlant:
+    r"""A plant whose prediction is linear in θ, :math:`\hat y = X θ + c\,θ_0 q_0`: the fit is a
+    linear least-squares problem with a known optimum (for c = 0). Records every Jacobian request."""
+
+    def __init__(self, c=0.0):
+        self.c, self.calls = c, []
+
+    def _dy(self, w):
+        dy = np.array(w.X, float)
+        dy[..., 0] += self.c * w.qpos0[:, :1, None]
+        return dy
+
+    def predict(self, theta, w):
+        return np.einsum("nhdp,p->nhd", self._dy(w), theta), None
+
+    def residual_jac(self, a, C, s, w, sig):
+        self.calls.append((np.array(s, float), w.qpos0))
+        sc = w.mask * np.sqrt(w.weight)[:, None, None] / sig
+        r = (self.predict(a + C @ s, w)[0] - w.y) * sc
+        return r, np.einsum("nhdp,pk->nhdk", self._dy(w), C) * sc[..., None]
+
+
+def _linear_problem(c, truth, seed=0):
+    rng = np.random.default_rng(seed)
+    N, W, ny, P = 24, 6, 2, 3
+    X = rng.standard_normal((N, W, ny, P))
+    q0 = rng.standard_normal((N, 1))
+    w = _Windows(y=np.zeros((N, W, ny)), mask=np.ones((N, W, ny)), weight=np.ones(N), qpos0=q0,
+                 qvel0=np.zeros((N, 1)), X=X)
+    plant = _LinearPlant(c)
+    y = plant.predict(np.asarray(truth, float), w)[0] + 0.05 * rng.standard_normal((N, W, ny))
+    lay = SimpleNamespace(lo=-np.ones(P), hi=np.ones(P), neutral=np.zeros(P), P=P,
+                          names=[f"th{i}" for i in range(P)])
+    return plant, lay, w._replace(y=y), np.full(ny, 1.0)
+
+
+@pytest.mark.parametrize("simex", [False, True])
+@pytest.mark.parametrize("start", ["neutral", "bound"])
+def test_fit_reaches_the_least_squares_optimum_and_evaluates_each_jacobian_once(simex, start):
+    from scipy.optimize import lsq_linear
+
+    # "bound": the optimum lies outside the box [-1, 1]^3; started at the corner it projects to, every
+    # step is clipped back to it and rejected, so the loop ends at the point of its last Jacobian
+    truth = [0.4, -0.2, 0.7] if start == "neutral" else [4.0, -4.0, 4.0]
+    plant, lay, w, sig = _linear_problem(0.3 if simex else 0.0, truth)
+    idx = np.arange(lay.P)
+    opt = lsq_linear(w.X.reshape(-1, lay.P), w.y.reshape(-1), bounds=(lay.lo, lay.hi), tol=1e-12).x
+    starts = [np.array([1.0, 0.0, 1.0])] if start == "bound" else None
+    fr = fit_candidate(plant, lay, "lin", ("lin",), idx, w, sig, FitConfig(gradient="jacfwd"), starts=starts,
+                       x0_noise=([0], np.array([0.1]), [], np.zeros(0)) if simex else None)
+    train = [s for s, q0 in plant.calls if q0 is w.qpos0]
+    assert len(train) == len({s.tobytes() for s in train}), "a Jacobian was evaluated twice at one point"
+    assert len(plant.calls) - len(train) == (3 if simex else 0)  # the SIMEX draws, on perturbed windows
+    if not simex:  # the (box-constrained) least-squares optimum
+        np.testing.assert_allclose(fr.theta, opt, atol=1e-7)
+        assert fr.status == "converged"
+    if start == "bound":
+        assert fr.n_iter == 1
+        np.testing.assert_allclose(opt, [1.0, -1.0, 1.0])  # the corner is the constrained optimum
