@@ -50,8 +50,14 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   Max-T replaced Bonferroni over the family: effects that act in a few windows (saturation,
   pushes) had exact p ≈ 3e-3, which can never pass 0.01/12, although their fits removed
   95–99.7 % of the held-out gap.
-* Candidates are ranked by ``shrink − complexity_penalty × n_params`` (an effect must buy
-  ``complexity_penalty`` of held-out shrink per free parameter).
+* Candidates are ranked by ``shrink − complexity_penalty × k`` (an effect must buy
+  ``complexity_penalty`` of held-out shrink per free parameter), with ``k = n_effective``, the
+  parameters that change the predictions (``complexity_effective``, default). A parameter whose
+  Jacobian column is zero cannot fit anything, so it is no degree of freedom: the COM offset of a
+  cart that only translates, or along a hinge axis. Counting them (``n_params``, the rule before)
+  charged the cartpole's COM offset six parameters for its two, and named the one-parameter
+  look-alikes of a pole COM offset (sensor or actuator bias) although the truth explained more of
+  the held-out gap (cartpole-16-000: 99.1 % against 97.5 %).
 * Pairs: when the best single shrink is below ``pair_threshold`` and the gap is above
   ``unexplained_floor_ratio`` noise floors, the pairs of the ``pair_top`` best singles with a shrink
   of at least ``min_shrink / 2`` are fitted (from the singles' optima); a pair is kept only if it beats its better
@@ -185,6 +191,9 @@ class DiagnoseConfig:
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
+    complexity_effective: the penalty counts only the parameters that change the predictions
+      (``n_effective``: a zero Jacobian column is no degree of freedom); False counts all
+      (``n_params``, the rule before).
     blackbox, blackbox_steps, blackbox_hidden: the GRU residual model.
     disturbance_min_shrink, disturbance_clean_shrink: the held-out shrink ``external_disturbance``
       needs to be significant, or the lower one when it also leaves every held-out window below
@@ -236,6 +245,7 @@ class DiagnoseConfig:
     min_shrink: float = 0.10
     min_gain_floor: float = 1.0
     complexity_penalty: float = 0.005
+    complexity_effective: bool = True
     pair_threshold: float = 0.7
     pair_top: int = 4
     min_pair_gain: float = 0.10
@@ -718,7 +728,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     singles = [r for r in results.values() if r.get("status") == "fitted"]
     for r in singles:
-        r["score"] = r["shrink"] - cfg.complexity_penalty * r["n_params"]
+        r["score"] = score_of(r, cfg)
 
     # ---- pairs
     t = time.time()
@@ -749,7 +759,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             r["p_value_vs_best_member"] = signflip_pvalue(better["_e"], e_after, seed=cfg.seed)
             r["_better_shrink"] = better["shrink"]
             r["_better"] = better["effect"]
-            r["score"] = r["shrink"] - cfg.complexity_penalty * r["n_params"]
+            r["score"] = score_of(r, cfg)
             fits[name] = fr
             pairs.append(r)
     timing["fit_pairs_s"] = time.time() - t
@@ -867,6 +877,25 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     return diag
 
 
+_INERT = "has no effect on the predictions"
+
+
+def n_effective(r: dict) -> int:
+    """Parameters of a ranking entry that change the predictions: ``n_effective`` where the entry
+    has it, else ``n_params`` less its "has no effect on the predictions" warnings (diagnoses
+    written before ``n_effective`` was stored give the same count)."""
+    if r.get("n_effective") is not None:
+        return int(r["n_effective"])
+    return int(r["n_params"]) - sum(_INERT in w for w in r.get("warnings") or ())
+
+
+def score_of(r: dict, cfg: DiagnoseConfig, shrink: float | None = None) -> float:
+    """Ranking score ``shrink − complexity_penalty × k`` with ``k = n_effective`` (or ``n_params``
+    when ``cfg.complexity_effective`` is off); ``shrink`` overrides the entry's (the focused test)."""
+    k = n_effective(r) if cfg.complexity_effective else int(r["n_params"])
+    return float((r["shrink"] if shrink is None else shrink) - cfg.complexity_penalty * k)
+
+
 def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: int) -> dict:
     """The decision rules in words, as ``diagnosis.json["decision"]["rules"]`` records them."""
     return {
@@ -877,7 +906,8 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                        f"and shrink >= {cfg.disturbance_min_shrink} (>= {cfg.disturbance_clean_shrink} if every "
                        f"held-out window ends below {cfg.localized_ratio:g} noise floors); "
                        f"shrink >= {cfg.min_shrink}, gain >= {cfg.min_gain_floor} x noise floor",
-        "score": f"shrink - {cfg.complexity_penalty} x n_params",
+        "score": f"shrink - {cfg.complexity_penalty} x " + ("n_effective (parameters that change the predictions)"
+                                                          if cfg.complexity_effective else "n_params"),
         "pairs": f"tried when best single shrink < {cfg.pair_threshold} or its residual_ratio > "
                  f"{cfg.adequacy_ratio:g}; kept if significant, better "
                  f"than the better member (sign-flip p < {cfg.alpha}/{n_pairs}) and by >= "
@@ -1077,7 +1107,7 @@ def focused_evidence(singles, focus: dict, cfg: DiagnoseConfig) -> tuple[dict | 
         sh = 1 - g1 / max(g0, 1e-300)
         rec = {"shrink": float(sh), "gap_before": g0, "gap_after": g1, "floor": F, "p_value": float(pr),
                "p_adjusted": float(pa), "residual_ratio": residual_ratio(eF, F),
-               "score": float(sh - cfg.complexity_penalty * r["n_params"])}
+               "score": float(score_of(r, cfg, sh))}
         rec["significant"] = bool(pa < cfg.focus_alpha and sh >= cfg.min_shrink
                                   and (g0 - g1) >= cfg.min_gain_floor * F and r["shrink"] >= 0)
         r["focus"], r["_eF"] = rec, eF
@@ -1106,6 +1136,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     """
     box = box or {}
     for r in singles + pairs:
+        if r.get("shrink") is not None and math.isfinite(r["shrink"]):
+            r["score"] = score_of(r, cfg)  # under this decision's complexity rule (redecide may change it)
         # a candidate whose held-out simulation diverged has a NaN gap (written as null): it ranks last
         for k in ("shrink", "score"):
             if r.get(k) is None or not math.isfinite(r[k]):
@@ -1597,6 +1629,7 @@ def _entry(fr: FitResult, lay, e0, e1, err2_1, err2_0, mask, ds, rng, extra) -> 
     pd0 = _per_dim(err2_0, mask, ds.dims)
     pd1 = _per_dim(err2_1, mask, ds.dims)
     r = {"effect": fr.name, "status": "fitted", "effects": list(fr.effects), "n_params": int(len(idx)),
+         "n_effective": int(len(idx) - (int(np.sum(fr.inert)) if fr.inert is not None else 0)),
          "params": {n: float(fr.theta[i]) for n, i in zip(names, idx)},
          "params_ci": {n: [float(a), float(b)] for n, a, b in zip(names, fr.ci_lo, fr.ci_hi)},
          "params_sd": {n: float(s) for n, s in zip(names, fr.sd)},

@@ -99,6 +99,7 @@ class FitResult:
     time_s: float = 0.0
     n_windows: int = 0
     simex: dict | None = None
+    inert: np.ndarray | None = None  # [p] bool: the parameter has no effect on the predictions (zero column)
 
 
 def _to_theta(layout, idx, base, s):
@@ -415,6 +416,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     theta = _to_theta(layout, idx, base, s)
     sd = np.full(p, np.inf)
     cond = math.inf
+    inert = np.zeros(p, bool)
     if p:
         r, J = jacobian_at(s)
         A = J.T @ J
@@ -438,6 +440,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         # coordinates) that the pseudo-inverse truncates it and would report a zero variance
         cn = np.linalg.norm(J, axis=0)
         zero = (cn == 0) | (cn <= 1e-6 * cn.max())
+        inert = zero
         sd[zero] = np.inf
         for j in np.flatnonzero(zero):
             warnings.append(f"{layout.names[idx[j]]} has no effect on the predictions (not identifiable)")
@@ -461,4 +464,4 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     return FitResult(name=name, effects=tuple(effects), idx=idx, theta=theta, s=s, cost_start=float(c0),
                      cost=float(cost), n_iter=it, status=status, sd=sd, ci_lo=tv - zq * sd, ci_hi=tv + zq * sd,
                      cond=cond, warnings=warnings, fd_columns=fd_cols_total, time_s=time.time() - t_start,
-                     n_windows=int(np.sum(w.weight > 0)), simex=warnings_simex)
+                     n_windows=int(np.sum(w.weight > 0)), simex=warnings_simex, inert=inert)

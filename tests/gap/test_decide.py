@@ -451,3 +451,29 @@ def test_focused_answer_is_judged_on_its_focused_residual():
                  _focus(ed0, np.r_[30.0, np.ones(24)]))
     assert c[0]["evidence"] == "focused" and c[0]["residual_ratio"] < 5 < c[0]["focus"]["residual_ratio"]
     assert dec["best_effect"] == "unexplained" and dec["partial"]["effect"] == "actuator_gain"
+
+
+def test_complexity_penalty_counts_only_the_parameters_that_change_the_predictions():
+    # a pole COM offset (6 parameters over cart and pole, 4 with a zero Jacobian column: the cart
+    # only translates, the pole's offset along its hinge axis does nothing) against a 2-parameter
+    # sensor bias that explains less of the held-out gap (cartpole-16-000: 99.1 % against 97.5 %)
+    e0 = E0 / 4  # 100 noise floors: both answers end within the adequacy ratio (0.9 and 2.5 floors)
+    inert = [f"com_offset[{a}] has no effect on the predictions (not identifiable)"
+             for a in ("cart.x", "cart.y", "cart.z", "pole.y")]
+
+    def com(**kw):
+        r = entry("com_offset", e0 * (1 - 0.991), n_params=6, e0=e0)
+        r.update(kw)
+        return r
+
+    def go(c, cfg=DiagnoseConfig()):
+        bias = entry("sensor_bias", e0 * (1 - 0.975), n_params=2, e0=e0)
+        return decide([c, bias], [], None, e0, None, FLOOR, float(e0.mean()), cfg, BOX)
+
+    for c in (com(n_effective=2), com(warnings=inert)):  # stored count, or read from the fit's warnings
+        assert go(c)["best_effect"] == "com_offset"
+        assert c["score"] == pytest.approx(0.991 - 0.005 * 2)
+    # the rule before: 0.991 - 6 x 0.005 < 0.975 - 2 x 0.005
+    assert go(com(n_effective=2), DiagnoseConfig(complexity_effective=False))["best_effect"] == "sensor_bias"
+    # an all-effective COM offset is charged its six parameters either way
+    assert go(com(n_effective=6))["best_effect"] == "sensor_bias"

@@ -313,3 +313,12 @@ def test_fit_reaches_the_least_squares_optimum_and_evaluates_each_jacobian_once(
     if start == "bound":
         assert fr.n_iter == 1
         np.testing.assert_allclose(opt, [1.0, -1.0, 1.0])  # the corner is the constrained optimum
+
+
+def test_a_parameter_without_effect_is_marked_inert_and_left_out_of_the_count():
+    plant, lay, w, sig = _linear_problem(0.0, [0.4, -0.2, 0.7])
+    w = w._replace(X=w.X * np.array([1.0, 1.0, 0.0]))  # th2 never reaches the predictions
+    fr = fit_candidate(plant, lay, "lin", ("lin",), np.arange(lay.P), w, sig, FitConfig(gradient="jacfwd"))
+    np.testing.assert_array_equal(fr.inert, [False, False, True])
+    assert any("th2 has no effect" in m for m in fr.warnings) and np.isinf(fr.sd[2])
+    assert np.all(np.isfinite(fr.sd[:2]))
