@@ -170,8 +170,8 @@ from ddc._json import jsonable
 from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, build_layout
-from ddc.gap.fit import (FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues, signflip_pvalue,
-                         window_errors, window_errors_per_dim)
+from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues,
+                         signflip_pvalue, window_errors, window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
 from ddc.gap.simulate import Plant, discretization_error
@@ -877,16 +877,13 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     return diag
 
 
-_INERT = "has no effect on the predictions"
-
-
 def n_effective(r: dict) -> int:
     """Parameters of a ranking entry that change the predictions: ``n_effective`` where the entry
     has it, else ``n_params`` less its "has no effect on the predictions" warnings (diagnoses
     written before ``n_effective`` was stored give the same count)."""
     if r.get("n_effective") is not None:
         return int(r["n_effective"])
-    return int(r["n_params"]) - sum(_INERT in w for w in r.get("warnings") or ())
+    return int(r["n_params"]) - sum(INERT_WARNING in w for w in r.get("warnings") or ())
 
 
 def score_of(r: dict, cfg: DiagnoseConfig, shrink: float | None = None) -> float:

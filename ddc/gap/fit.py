@@ -69,6 +69,11 @@ __all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "window_e
            "maxt_pvalues", "signflip_pvalue", "initial_points"]
 
 
+# the warning of a parameter whose Jacobian column is zero; diagnose() counts these out of the
+# complexity penalty, also in diagnoses written before FitResult.inert was stored
+INERT_WARNING = "has no effect on the predictions"
+
+
 @dataclass(frozen=True)
 class FitConfig:
     max_iter: int = 12
@@ -443,7 +448,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         inert = zero
         sd[zero] = np.inf
         for j in np.flatnonzero(zero):
-            warnings.append(f"{layout.names[idx[j]]} has no effect on the predictions (not identifiable)")
+            warnings.append(f"{layout.names[idx[j]]} {INERT_WARNING} (not identifiable)")
         if cond > 1e8:
             warnings.append(f"ill-conditioned fit (cond(JᵀJ) = {cond:.2g}): parameters trade off against each other")
         wide = [layout.names[idx[j]] for j in range(p) if np.isfinite(sd[j]) and 1.96 * sd[j] > 0.5 * width[j]]

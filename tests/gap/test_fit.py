@@ -315,7 +315,7 @@ def test_fit_reaches_the_least_squares_optimum_and_evaluates_each_jacobian_once(
         np.testing.assert_allclose(opt, [1.0, -1.0, 1.0])  # the corner is the constrained optimum
 
 
-def test_a_parameter_without_effect_is_marked_inert_and_left_out_of_the_count():
+def test_a_parameter_without_effect_is_marked_inert():
     plant, lay, w, sig = _linear_problem(0.0, [0.4, -0.2, 0.7])
     w = w._replace(X=w.X * np.array([1.0, 1.0, 0.0]))  # th2 never reaches the predictions
     fr = fit_candidate(plant, lay, "lin", ("lin",), np.arange(lay.P), w, sig, FitConfig(gradient="jacfwd"))
