@@ -4,6 +4,8 @@
 # benchmark cases on the other host cores (scripts/gap_cases.sh, one CPU process per core).
 # The cases live in .gapruns/<name> (git-ignored, so a warm machine keeps them between calls and a
 # second call resumes: generated logs and finished diagnoses are skipped).
+# Before the call, here: bash ../shared/scripts/gpu-wheels.sh && python3 scripts/slim_wheels.py &&
+# bash scripts/device_tree.sh slim (wheels plus tree must fit the 64 MiB carry limit; `restore` after).
 # Usage on the device machine (carry .whl):
 #   DEADLINE_S=560 GAP_SYSTEMS=rc_car GAP_SEEDS=7 GAP_DURATION=30 bash scripts/device_batch.sh car30
 #   TIMING=0 leaves the GPU out (all cores run cases); GPU_SYSTEMS as in device_gap_timing.sh (rc_car).
