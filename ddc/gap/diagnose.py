@@ -1494,7 +1494,8 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     for r in pairs:
         r["_better_shrink"] = max(by[m]["shrink"] for m in r["effects"])
         r["_better"] = max(r["effects"], key=lambda m: by[m]["shrink"])
-    bb = data.get("blackbox")
+    # blackbox=False: decide as if the black box had not been fitted (its entry stays in the data)
+    bb = data.get("blackbox") if cfg.blackbox else None
     e_bb = np.asarray(z["e_after:blackbox"], float) if (bb and "e_after:blackbox" in z.files) else None
     hf = data["how_far"]
     dec = decide(singles, pairs, bb if e_bb is not None else None, np.asarray(z["e_before"], float), e_bb,

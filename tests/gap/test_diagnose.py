@@ -100,6 +100,12 @@ def test_unexplained_out_of_library(tmp_path):
     assert d.best_effect == "unexplained", d.summary()
     assert d.data["blackbox"]["significant"] and d.data["blackbox"]["shrink"] > 0.5
     assert d.explainable_fraction >= d.data["blackbox"]["shrink"]
+    # re-derived, the black box decides again; re-derived without it (an ablation), it takes no part
+    from ddc.gap import redecide
+
+    d.write(tmp_path / "d", html=False)
+    assert "the black box explains" in redecide(tmp_path / "d")["decision"]["reason"]
+    assert "black box" not in redecide(tmp_path / "d", blackbox=False)["decision"]["reason"]
 
 
 @pytest.mark.slow
