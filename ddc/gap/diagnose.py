@@ -243,7 +243,9 @@ class DiagnoseConfig:
     gradient: str = "jacfwd"
     alpha: float = 0.01
     min_shrink: float = 0.10
-    min_gain_floor: float = 1.0
+    # 0.5 since the nineteenth seed (1.0 before): the sign-flip test already controls the noise, and at 1.0
+    # arm payloads whose fits shrink 62-76 % of a ~1-floor gap were answered "none" (benchmarks/gap_sensitivity)
+    min_gain_floor: float = 0.5
     complexity_penalty: float = 0.005
     complexity_effective: bool = True
     pair_threshold: float = 0.7

@@ -245,3 +245,26 @@ def test_redecide_set_parses_decision_fields():
     for bad in (["nope=1"], ["alpha"], ["alpha=x"]):
         with pytest.raises(SystemExit):
             B._parse_sets(bad)
+
+
+def test_sensitivity_counts_each_group_and_lists_the_answers_a_setting_changes():
+    from benchmarks.gap_sensitivity import summarize
+
+    settings = (("current", {}, ""), ("loose", {"alpha": 0.05}, ""))
+    pca = {"name": "seed9", "n_cases": 4, "answers": {
+        "current": {"a": ("single", "armature", "armature"), "b": ("single", "backlash", "none"),
+                    "c": ("none", "none", "none"), "d": ("not_in_library", "quadratic_drag", "unexplained")},
+        "loose": {"a": ("single", "armature", "armature"), "b": ("single", "backlash", "backlash"),
+                  "c": ("none", "none", "sensor_bias"), "d": ("not_in_library", "quadratic_drag",
+                                                          "joint_viscous_damping")}}}
+    car = {"name": "rc_car seed7", "n_cases": 1, "answers": {
+        "current": {"rc_car-7-000": ("single", "ground_friction", "ground_friction")},
+        "loose": {"rc_car-7-000": ("single", "ground_friction", "ground_friction")}}}
+    t = summarize([pca, car], settings)
+    assert t["current"]["groups"]["pendulum/cartpole/arm"] == {"single": 2, "top1": 1, "none": 1, "fa_none": 0,
+                                                              "nil": 1, "fa_nil": 0}
+    assert t["loose"]["groups"]["pendulum/cartpole/arm"] == {"single": 2, "top1": 2, "none": 1, "fa_none": 1,
+                                                            "nil": 1, "fa_nil": 1}
+    assert t["loose"]["groups"]["rc_car"]["top1"] == 1 and t["current"]["changed"] == []
+    assert [(c["case"], c["stored"], c["now"]) for c in t["loose"]["changed"]] == [
+        ("b", "none", "backlash"), ("c", "none", "sensor_bias"), ("d", "unexplained", "joint_viscous_damping")]

@@ -367,7 +367,9 @@ def _focus_entry(effect, ed, ed0, n_params=1):
     return r
 
 
-FOCUS = DiagnoseConfig(focus_alpha=0.005)  # the level the focused test was designed for (off by default)
+# the level the focused test was designed for (off by default), at the family gain floor it was designed
+# with (1.0; 0.5 since the nineteenth seed would let the family route name the diluted cases itself)
+FOCUS = DiagnoseConfig(focus_alpha=0.005, min_gain_floor=1.0)
 
 
 def _focus(ed0, train_gap):
