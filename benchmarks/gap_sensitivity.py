@@ -3,8 +3,8 @@ r"""How much the gap diagnosis' answers depend on its decision thresholds: an ab
 Every stored benchmark seed that keeps its diagnoses (``benchmarks/results/gap_benchmark_seed<k>/
 diagnoses.tgz``: each case's ``diagnosis.json`` and ``heldout_errors.npz``) is re-decided
 (:func:`ddc.gap.redecide`: no refitting) once per setting, one :class:`ddc.gap.DiagnoseConfig`
-decision field changed at a time from the rules each diagnosis was written with (fields it predates take
-this commit's defaults; on seeds 9 and later that is the current rule set), and scored
+decision field changed at a time from this commit's defaults (every decision field is set to its
+current default first, whatever the diagnosis was written with: :data:`DECISION_FIELDS`), and scored
 against the seed's withheld labels (:func:`ddc.gap.benchmark.score`):
 
 * top-1 on single in-library effects, false attribution on *none* cases (any named effect) and on
@@ -18,7 +18,7 @@ rules were made, so this measures how flat the accuracy is around the chosen thr
 out-of-sample accuracy.
 
 Run: ``python -m benchmarks.gap_sensitivity --out benchmarks/results/gap_sensitivity
-[--seeds 9-18] [--car-seeds 7,15] [--workers 2]``; ``--quick``: seed 17 and two settings.
+[--seeds 9-20] [--car-seeds 7,15] [--workers 2]``; ``--quick``: seed 17 and two settings.
 Writes ``results.json`` (counts per setting and group, changed cases), ``results.md`` and
 ``sensitivity.png`` (top-1 and not-in-library false attribution per setting).
 """
@@ -38,12 +38,20 @@ from ddc._json import jsonable
 from ddc._paths import ROOT
 
 RESULTS = ROOT / "benchmarks" / "results"
+# the DiagnoseConfig fields the decision reads (ddc.gap.diagnose.decide and its helpers) that can be
+# re-derived without refitting (pair_threshold/pair_top choose which pairs are fitted: not here)
+DECISION_FIELDS = ("alpha", "min_shrink", "min_gain_floor", "complexity_penalty", "complexity_effective",
+                   "min_pair_gain", "min_pair_residual_gain", "unexplained_ratio", "unexplained_floor_ratio",
+                   "disturbance_min_shrink", "disturbance_clean_shrink", "adequacy_ratio", "bound_tol",
+                   "inadequate_ratio", "localized_ratio", "localized_min_windows", "localized_alpha",
+                   "alternative_alpha", "stability_alpha", "stability_rel", "stability_decides", "focus_alpha",
+                   "focus_min_ratio", "blackbox")
 # (tag, overrides, what it asks); the current rules first: every other setting is read against it
 SETTINGS = (
-    ("current rules", {}, "each diagnosis' own config, newer fields at this commit's defaults"),
-    ("min_gain_floor=0.5", {"min_gain_floor": 0.5}, "a named effect must gain 0.5 noise floors (1.0)"),
+    ("current rules", {}, "this commit's defaults"),
+    ("min_gain_floor=1.0", {"min_gain_floor": 1.0}, "a named effect must gain 1.0 noise floor (0.5; 1.0 before fca555c)"),
+    ("min_gain_floor=0.25", {"min_gain_floor": 0.25}, ""),
     ("min_gain_floor=0.75", {"min_gain_floor": 0.75}, ""),
-    ("min_gain_floor=1.5", {"min_gain_floor": 1.5}, ""),
     ("alpha=0.005", {"alpha": 0.005}, "family-wise level of the max-T test (0.01)"),
     ("alpha=0.05", {"alpha": 0.05}, ""),
     ("min_shrink=0.05", {"min_shrink": 0.05}, "least held-out shrink of a named effect (0.1)"),
@@ -67,10 +75,20 @@ def _seed_dirs(seeds, car_seeds) -> list[tuple[str, Path]]:
     return out
 
 
+def defaults() -> dict:
+    """This commit's value of every :data:`DECISION_FIELDS` entry."""
+    from ddc.gap import DiagnoseConfig
+
+    cfg = DiagnoseConfig()
+    return {f: getattr(cfg, f) for f in DECISION_FIELDS}
+
+
 def _one_seed(name: str, src: str, settings) -> dict:
     """Every setting on one stored seed: ``{tag: {case: (kind, truth, answer)}}``."""
     from ddc.gap import redecide
     from ddc.gap.benchmark import score, to_prediction
+
+    base = defaults()
 
     labels = json.loads((Path(src) / "labels.json").read_text())
     out = {}
@@ -79,7 +97,8 @@ def _one_seed(name: str, src: str, settings) -> dict:
             t.extractall(tmp, filter="data")
         cases = sorted(p.parent.parent.name for p in Path(tmp, "cases").glob("*/diagnosis/diagnosis.json"))
         for tag, over, _ in settings:
-            preds = {c: to_prediction(redecide(Path(tmp, "cases", c, "diagnosis"), **over)) for c in cases}
+            preds = {c: to_prediction(redecide(Path(tmp, "cases", c, "diagnosis"), **{**base, **over}))
+                     for c in cases}
             res = score({c: labels[c] for c in cases}, preds)
             out[tag] = {r["case"]: (r["kind"], r["truth"], r["predicted"]) for r in res["cases"]}
     return {"name": name, "n_cases": len(cases), "answers": out}
@@ -186,7 +205,7 @@ def _ints(spec: str) -> list[int]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="benchmarks.gap_sensitivity", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=RESULTS / "gap_sensitivity")
-    ap.add_argument("--seeds", default="9-18", help="pendulum/cartpole/arm seeds, e.g. 9-18 or 9,12")
+    ap.add_argument("--seeds", default="9-20", help="pendulum/cartpole/arm seeds, e.g. 9-18 or 9,12")
     ap.add_argument("--car-seeds", default="7,15", help="rc_car seeds ('' for none)")
     ap.add_argument("--workers", type=int, default=2, help="processes, one seed each at a time")
     ap.add_argument("--quick", action="store_true", help="seed 17, two settings (a smoke test)")
@@ -204,7 +223,7 @@ def main(argv=None) -> int:
             print(f"[{i + 1}/{len(futs)}] {per_seed[-1]['name']}: {per_seed[-1]['n_cases']} cases, "
                   f"{time.time() - t0:.0f} s", flush=True)
     table = summarize(per_seed, settings)
-    meta = {"seeds": [n for n, _ in dirs], "n_cases": sum(s["n_cases"] for s in per_seed),
+    meta = {"seeds": [n for n, _ in dirs], "n_cases": sum(s["n_cases"] for s in per_seed), "defaults": defaults(),
             "wall_s": time.time() - t0, "machine": f"{platform.machine()}, {platform.node()}",
             "python": sys.version.split()[0]}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -248,7 +248,13 @@ def test_redecide_set_parses_decision_fields():
 
 
 def test_sensitivity_counts_each_group_and_lists_the_answers_a_setting_changes():
-    from benchmarks.gap_sensitivity import summarize
+    import dataclasses
+
+    from benchmarks.gap_sensitivity import DECISION_FIELDS, SETTINGS, summarize
+    from ddc.gap import DiagnoseConfig
+
+    fields = {f.name for f in dataclasses.fields(DiagnoseConfig)}
+    assert set(DECISION_FIELDS) <= fields and all(set(o) <= set(DECISION_FIELDS) for _, o, _ in SETTINGS)
 
     settings = (("current", {}, ""), ("loose", {"alpha": 0.05}, ""))
     pca = {"name": "seed9", "n_cases": 4, "answers": {
