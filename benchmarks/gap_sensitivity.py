@@ -18,7 +18,7 @@ rules were made, so this measures how flat the accuracy is around the chosen thr
 out-of-sample accuracy.
 
 Run: ``python -m benchmarks.gap_sensitivity --out benchmarks/results/gap_sensitivity
-[--seeds 9-20] [--car-seeds 7,15] [--workers 2]``; ``--quick``: seed 17 and two settings.
+[--seeds 9-20] [--car-seeds 7,15] [--workers 2] [--settings TAG,...]``; ``--quick``: seed 17 and two settings.
 Writes ``results.json`` (counts per setting and group, changed cases), ``results.md`` and
 ``sensitivity.png`` (top-1 and not-in-library false attribution per setting).
 """
@@ -44,8 +44,8 @@ DECISION_FIELDS = ("alpha", "min_shrink", "min_gain_floor", "complexity_penalty"
                    "min_pair_gain", "min_pair_residual_gain", "unexplained_ratio", "unexplained_floor_ratio",
                    "disturbance_min_shrink", "disturbance_clean_shrink", "adequacy_ratio", "bound_tol",
                    "inadequate_ratio", "localized_ratio", "localized_min_windows", "localized_alpha",
-                   "alternative_alpha", "stability_alpha", "stability_rel", "stability_decides", "focus_alpha",
-                   "focus_min_ratio", "blackbox")
+                   "alternative_alpha", "stability_alpha", "stability_rel", "stability_decides", "stability_edge_sd",
+                   "focus_alpha", "focus_min_ratio", "blackbox")
 # (tag, overrides, what it asks); the current rules first: every other setting is read against it
 SETTINGS = (
     ("current rules", {}, "this commit's defaults"),
@@ -62,6 +62,8 @@ SETTINGS = (
     ("unexplained_ratio=0.9", {"unexplained_ratio": 0.9}, ""),
     ("stability_alpha=0.01", {"stability_alpha": 0.01}, "level of the slow/fast drift test (0.05)"),
     ("stability_alpha=0 (off)", {"stability_alpha": 0.0}, "no regime-stability check"),
+    ("stability_edge_sd=0", {"stability_edge_sd": 0.0},
+     "drift test leaves out every parameter near a box edge, however many sds away (2; 0 before this row)"),
     ("no black box", {"blackbox": False}, "decide without the GRU residual model"),
 )
 
@@ -208,9 +210,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="9-20", help="pendulum/cartpole/arm seeds, e.g. 9-18 or 9,12")
     ap.add_argument("--car-seeds", default="7,15", help="rc_car seeds ('' for none)")
     ap.add_argument("--workers", type=int, default=2, help="processes, one seed each at a time")
+    ap.add_argument("--settings", default="", help="only these setting tags (comma-separated, the current "
+                    "rules always first), e.g. 'stability_edge_sd=0'")
     ap.add_argument("--quick", action="store_true", help="seed 17, two settings (a smoke test)")
     args = ap.parse_args(argv)
     seeds, cars, settings = _ints(args.seeds), _ints(args.car_seeds), SETTINGS
+    if args.settings:
+        want = [t.strip() for t in args.settings.split(",") if t.strip()]
+        unknown = sorted(set(want) - {t for t, _, _ in SETTINGS})
+        if unknown:
+            ap.error(f"unknown settings {unknown}; known: {[t for t, _, _ in SETTINGS]}")
+        settings = (SETTINGS[0],) + tuple(r for r in SETTINGS[1:] if r[0] in want)
     if args.quick:
         seeds, cars, settings = [17], [], SETTINGS[:2]
     dirs = _seed_dirs(seeds, cars)

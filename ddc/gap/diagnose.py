@@ -79,8 +79,12 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   :math:`(\lVert a\rVert + \lVert b\rVert)/2`. The norms let the well-determined parameters
   that carry the effect decide; a per-parameter rule (the previous one) fired on minor parameters
   whose one half sat at neutral (relative difference 2). Parameters that either half fitted
-  within ``bound_tol`` of a box edge are left out (an sd at an active bound is one-sided and can
-  be arbitrarily small). A drift makes the answer
+  at a box edge are left out (an sd at an active bound is one-sided and can be arbitrarily
+  small): within ``bound_tol`` of the box *and* within ``stability_edge_sd`` of that half's own
+  sds of the edge. The sd condition keeps a well-determined value that is near an edge only
+  because its box is wide (arm-20-015: a viscous damping of 0.0117 N·m·s/rad on the slow half,
+  1.3 % of its box from the lower edge but 4.7 sd from it, 0.033 on the fast half; the box rule
+  alone dropped it and let a quadratic drag through). A drift makes the answer
   ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
   check off. Not applied to ``external_disturbance`` or pairs.
 * Adequacy: a candidate's ``residual_ratio`` is its median held-out window error over the noise
@@ -217,6 +221,9 @@ class DiagnoseConfig:
     stability_alpha, stability_rel, stability_decides: the regime-stability check (module
       docstring): the refits run when ``stability_alpha > 0``; a drift turns the answer into
       ``"unexplained"`` with ``stability_decides=True`` (default) and is only a caution otherwise.
+    stability_edge_sd: a half's parameter within ``bound_tol`` of a box edge is left out of the
+      drift test only if it is also within this many of its own sds of that edge; 0 leaves out
+      every parameter within ``bound_tol`` (the rule before).
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
@@ -267,6 +274,7 @@ class DiagnoseConfig:
     stability_alpha: float = 0.05
     stability_rel: float = 0.3
     stability_decides: bool = True
+    stability_edge_sd: float = 2.0
     focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
@@ -937,7 +945,8 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
         "stability": (f"the named single effect refitted on the slow and the fast half of the training "
                       f"windows; in sd-whitened coordinates a difference with chi2 p < "
                       f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
-                      f"deviation from neutral is a drift: "
+                      f"deviation from neutral is a drift (parameters within {cfg.bound_tol} of a box edge and "
+                      f"{cfg.stability_edge_sd:g} of their sds of it left out): "
                       f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
                       if cfg.stability_alpha > 0 else "off")}
 
@@ -1326,14 +1335,14 @@ def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
 
 def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
     st = r["stability"]
-    w = _whitened(st, box, cfg.bound_tol)
+    w = _whitened(st, box, cfg.bound_tol, cfg.stability_edge_sd)
     j = int(w["dominant"])
     return (f"its fit differs between the slow and the fast half of the data (chi2 p = {w['p']:.2g}, "
             f"difference {w['rel']:.2f} of its size; most in {st['names'][j]}: {st['slow'][j]:.4g} vs "
             f"{st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
 
 
-def _whitened(st: dict, box: dict | None = None, tol: float = 0.02) -> dict:
+def _whitened(st: dict, box: dict | None = None, tol: float = 0.02, edge_sd: float = 0.0) -> dict:
     """Chi-square and relative norm of a :func:`_regime_stability` record (module docstring).
 
     ``box``: parameter name -> ``(lo, hi, neutral)`` (as for :func:`decide`); deviations are taken
@@ -1342,6 +1351,8 @@ def _whitened(st: dict, box: dict | None = None, tol: float = 0.02) -> dict:
     Parameters that either half fitted within ``tol`` of a prior-box edge are left out: a
     Gauss–Newton sd at an active bound is one-sided and can be arbitrarily small (seed-2 cartpole:
     a slider sensor bias without effect went from −0.05 to +0.05, both edges, at "10⁴ sd").
+    With ``edge_sd > 0`` only those also within ``edge_sd`` of that half's sds of the edge (the
+    record's ``sd_slow``/``sd_fast``; records without them keep the box rule alone).
     """
     from scipy import stats
 
@@ -1357,9 +1368,16 @@ def _whitened(st: dict, box: dict | None = None, tol: float = 0.02) -> dict:
         lo, hi, neu = (np.array([box[n][i] for n in st["names"]], float) for i in range(3))
         neu = np.clip(neu, lo, hi)
         w = np.maximum(hi - lo, 1e-300)
-        for v in (slow, fast):
+        sds = ((np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
+               if edge_sd > 0 and "sd_slow" in st else (None, None))
+        for v, sd in zip((slow, fast), sds):
             pos = (v - lo) / w
-            ok &= (pos > tol) & (pos < 1 - tol)
+            near = (pos <= tol) | (pos >= 1 - tol)
+            if sd is not None:  # an sd of inf/nan (no effect) cannot place the value away from the edge
+                dist = np.minimum(v - lo, hi - v)
+                with np.errstate(over="ignore"):
+                    near &= ~(dist >= edge_sd * np.nan_to_num(sd, nan=np.inf, posinf=np.inf))
+            ok &= ~near
     if not ok.any():
         return {"chi2": 0.0, "dof": 0, "p": 1.0, "rel": 0.0, "dominant": 0}
     a, b = (slow - neu)[ok] / sc[ok], (fast - neu)[ok] / sc[ok]
@@ -1375,7 +1393,7 @@ def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
     ``box`` as for :func:`decide`)."""
     if not cfg.stability_alpha > 0:
         return False
-    w = _whitened(st, box, cfg.bound_tol)
+    w = _whitened(st, box, cfg.bound_tol, cfg.stability_edge_sd)
     return bool(w["dof"] > 0 and w["p"] < cfg.stability_alpha and w["rel"] > cfg.stability_rel)
 
 

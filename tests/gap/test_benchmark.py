@@ -274,3 +274,11 @@ def test_sensitivity_counts_each_group_and_lists_the_answers_a_setting_changes()
     assert t["loose"]["groups"]["rc_car"]["top1"] == 1 and t["current"]["changed"] == []
     assert [(c["case"], c["stored"], c["now"]) for c in t["loose"]["changed"]] == [
         ("b", "none", "backlash"), ("c", "none", "sensor_bias"), ("d", "unexplained", "joint_viscous_damping")]
+
+
+def test_sensitivity_refuses_an_unknown_setting(capsys):
+    from benchmarks.gap_sensitivity import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--settings", "stability_edge_sd=3", "--seeds", "17", "--car-seeds", ""])
+    assert e.value.code == 2 and "unknown settings ['stability_edge_sd=3']" in capsys.readouterr().err

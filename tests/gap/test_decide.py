@@ -207,6 +207,23 @@ def test_drift_ignores_parameters_at_a_box_edge():
     assert drifts(st2, DiagnoseConfig(), box)
 
 
+def test_a_well_determined_value_near_the_edge_of_a_wide_box_still_counts():
+    # arm-20-015 (benchmark seed 20): quadratic drag fitted as viscous damping on two joints. The
+    # carrying joint's damping is 0.0117 on the slow half and 0.0330 on the fast one (3.4 sd apart);
+    # its box [-0.01, 1.60] is so wide that 0.0117 lies 1.3 % of it from the lower edge, yet 4.7 of
+    # its own sds away. The box rule alone left it out and judged the drift on the minor joint.
+    st = _record([0.011747, -0.000747], [0.032953, 0.0000591], [0.004573, 0.000775], [0.004286, 0.000521])
+    box = {"p0": (-0.01, 1.6046, 0.0), "p1": (-0.01, 0.2160, 0.0)}
+    before = DiagnoseConfig(stability_edge_sd=0.0)
+    assert _whitened(st, box, 0.02)["dof"] == 1 and not drifts(st, before, box)
+    w = _whitened(st, box, 0.02, 2.0)
+    assert w["dof"] == 2 and w["dominant"] == 0 and w["p"] < 0.05 and drifts(st, DiagnoseConfig(), box)
+    # the same values 1.5 of their sds from the edge are still at it (the sd is one-sided there)
+    st_edge = _record([-0.01 + 1.5 * 0.004573, -0.000747], [0.032953, 0.0000591],
+                      [0.004573, 0.000775], [0.004286, 0.000521])
+    assert _whitened(st_edge, box, 0.02, 2.0)["dof"] == 1
+
+
 def test_saturation_drift_is_measured_from_the_top_of_its_box():
     # a saturation's neutral is +inf (stored as a huge finite force): deviations are taken from the
     # box's top, else any two limits would look alike next to 1e10
