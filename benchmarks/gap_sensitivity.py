@@ -86,14 +86,15 @@ def defaults() -> dict:
 
 
 def _one_seed(name: str, src: str, settings) -> dict:
-    """Every setting on one stored seed: ``{tag: {case: (kind, truth, answer)}}``."""
+    """Every setting on one stored seed: ``answers``: ``{tag: {case: (kind, truth, answer)}}``;
+    ``counts``: ``{tag: {system: score()'s per-system counts}}``."""
     from ddc.gap import redecide
     from ddc.gap.benchmark import score, to_prediction
 
     base = defaults()
 
     labels = json.loads((Path(src) / "labels.json").read_text())
-    out = {}
+    out, counts = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         with tarfile.open(Path(src) / "diagnoses.tgz") as t:
             t.extractall(tmp, filter="data")
@@ -103,42 +104,30 @@ def _one_seed(name: str, src: str, settings) -> dict:
                      for c in cases}
             res = score({c: labels[c] for c in cases}, preds)
             out[tag] = {r["case"]: (r["kind"], r["truth"], r["predicted"]) for r in res["cases"]}
-    return {"name": name, "n_cases": len(cases), "answers": out}
-
-
-def _count(answers: dict) -> dict:
-    n = {"single": 0, "top1": 0, "none": 0, "fa_none": 0, "nil": 0, "fa_nil": 0}
-    for kind, truth, pred in answers.values():
-        if kind == "single":
-            n["single"] += 1
-            n["top1"] += pred == truth
-        elif kind == "none":
-            n["none"] += 1
-            n["fa_none"] += pred != "none"
-        elif kind == "not_in_library":
-            n["nil"] += 1
-            n["fa_nil"] += pred not in ("none", "unexplained")
-    return n
+            counts[tag] = {s: v["counts"] for s, v in res["per_system"].items()}
+    return {"name": name, "n_cases": len(cases), "answers": out, "counts": counts}
 
 
 def _pct(a, b):
     return f"{100 * a / b:.1f} % ({a}/{b})" if b else "n/a"
 
 
+def _group(system: str) -> str:
+    return "rc_car" if system == "rc_car" else "pendulum/cartpole/arm"
+
+
 def summarize(per_seed: list[dict], settings) -> dict:
-    groups = {"pendulum/cartpole/arm": [s for s in per_seed if not s["name"].startswith("rc_car")],
-              "rc_car": [s for s in per_seed if s["name"].startswith("rc_car")]}
+    """Per setting: the summed counts of each group (``score()``'s per-system ``counts``: rc_car
+    apart from the rest) and the answers that differ from the first setting's."""
     base = settings[0][0]
     table = {}
     for tag, over, what in settings:
         row = {"overrides": over, "what": what, "groups": {}, "changed": []}
-        for g, seeds in groups.items():
-            tot = {}
-            for s in seeds:
-                for k, v in _count(s["answers"][tag]).items():
-                    tot[k] = tot.get(k, 0) + v
-            if tot:
-                row["groups"][g] = tot
+        for s in per_seed:
+            for system, n in s["counts"][tag].items():
+                tot = row["groups"].setdefault(_group(system), dict.fromkeys(n, 0))
+                for k, v in n.items():
+                    tot[k] += v
         for s in per_seed:
             for c, (kind, truth, pred) in s["answers"][tag].items():
                 old = s["answers"][base][c][2]

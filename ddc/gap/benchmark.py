@@ -916,7 +916,8 @@ def score(labels: Mapping[str, Mapping], preds: Mapping[str, Prediction]) -> dic
                            "fa_none": v["fa_none"] / v["none"] if v["none"] else None,
                            "fa_nil": v["fa_nil"] / v["nil"] if v["nil"] else None,
                            "median_shrink": float(np.median(v["shrink"])) if v["shrink"] else None,
-                           "n_none": v["none"], "n_nil": v["nil"]} for s, v in per_system.items()},
+                           "n_none": v["none"], "n_nil": v["nil"],
+                           "counts": {k: int(v[k]) for k in COUNT_KEYS}} for s, v in per_system.items()},
         "not_in_library_attributions": nil_attrib,
         "confusion": {"rows": rows, "cols": cols, "counts": C.tolist()},
         "wall_s": {"total": float(np.sum(walls)) if walls else 0.0,
@@ -927,6 +928,10 @@ def score(labels: Mapping[str, Mapping], preds: Mapping[str, Prediction]) -> dic
 
 
 DETECTABLE = 2.0
+# the integer tallies score() publishes per system (``per_system[s]["counts"]``), so pooled rates
+# over seeds are summed counts, not means of rates: single cases and their top-1 hits, none cases
+# and those given a physical answer, not-in-library cases and those given one
+COUNT_KEYS = ("single", "top1", "none", "fa_none", "nil", "fa_nil")
 
 # Exact observational equivalences (proved in the system definitions above): no data can tell these
 # apart, so an alias-aware top-1 also counts them. Entries: (true effect, true target or None,

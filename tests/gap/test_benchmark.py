@@ -66,6 +66,9 @@ def test_scorer_on_hand_made_predictions():
     assert C[rows.index("not_in_library"), cols.index("unexplained")] == 1
     assert r["not_in_library_attributions"] == {"joint_spring": {"unexplained": 1}}
     assert r["wall_s"]["total"] == pytest.approx(6.0)
+    # the integer tallies behind the rates ("d" is missing; the double is in none of them)
+    assert r["per_system"]["pendulum"]["counts"] == {"single": 4, "top1": 1, "none": 2, "fa_none": 1,
+                                                     "nil": 1, "fa_nil": 0}
     md = B.markdown(r, {"systems": ["pendulum"], "cases": 8, "seed": 0})
     assert "25.0 %" in md and "false attribution on none (n=2) | 50.0 %" in md
 
@@ -247,7 +250,7 @@ def test_redecide_set_parses_decision_fields():
             B._parse_sets(bad)
 
 
-def test_sensitivity_counts_each_group_and_lists_the_answers_a_setting_changes():
+def test_sensitivity_sums_each_groups_counts_and_lists_the_answers_a_setting_changes():
     import dataclasses
 
     from benchmarks.gap_sensitivity import DECISION_FIELDS, SETTINGS, summarize
@@ -256,22 +259,29 @@ def test_sensitivity_counts_each_group_and_lists_the_answers_a_setting_changes()
     fields = {f.name for f in dataclasses.fields(DiagnoseConfig)}
     assert set(DECISION_FIELDS) <= fields and all(set(o) <= set(DECISION_FIELDS) for _, o, _ in SETTINGS)
 
+    def n(single, top1, none, fa_none, nil, fa_nil):
+        return dict(zip(B.COUNT_KEYS, (single, top1, none, fa_none, nil, fa_nil)))
+
     settings = (("current", {}, ""), ("loose", {"alpha": 0.05}, ""))
-    pca = {"name": "seed9", "n_cases": 4, "answers": {
+    s9 = {"name": "seed9", "n_cases": 3, "answers": {
         "current": {"a": ("single", "armature", "armature"), "b": ("single", "backlash", "none"),
-                    "c": ("none", "none", "none"), "d": ("not_in_library", "quadratic_drag", "unexplained")},
+                    "c": ("none", "none", "none")},
         "loose": {"a": ("single", "armature", "armature"), "b": ("single", "backlash", "backlash"),
-                  "c": ("none", "none", "sensor_bias"), "d": ("not_in_library", "quadratic_drag",
-                                                          "joint_viscous_damping")}}}
+                  "c": ("none", "none", "sensor_bias")}},
+        "counts": {"current": {"pendulum": n(2, 1, 1, 0, 0, 0)}, "loose": {"pendulum": n(2, 2, 1, 1, 0, 0)}}}
+    s10 = {"name": "seed10", "n_cases": 1, "answers": {
+        "current": {"d": ("not_in_library", "quadratic_drag", "unexplained")},
+        "loose": {"d": ("not_in_library", "quadratic_drag", "joint_viscous_damping")}},
+        "counts": {"current": {"arm": n(0, 0, 0, 0, 1, 0)}, "loose": {"arm": n(0, 0, 0, 0, 1, 1)}}}
     car = {"name": "rc_car seed7", "n_cases": 1, "answers": {
         "current": {"rc_car-7-000": ("single", "ground_friction", "ground_friction")},
-        "loose": {"rc_car-7-000": ("single", "ground_friction", "ground_friction")}}}
-    t = summarize([pca, car], settings)
-    assert t["current"]["groups"]["pendulum/cartpole/arm"] == {"single": 2, "top1": 1, "none": 1, "fa_none": 0,
-                                                              "nil": 1, "fa_nil": 0}
-    assert t["loose"]["groups"]["pendulum/cartpole/arm"] == {"single": 2, "top1": 2, "none": 1, "fa_none": 1,
-                                                            "nil": 1, "fa_nil": 1}
-    assert t["loose"]["groups"]["rc_car"]["top1"] == 1 and t["current"]["changed"] == []
+        "loose": {"rc_car-7-000": ("single", "ground_friction", "ground_friction")}},
+        "counts": {t: {"rc_car": n(1, 1, 0, 0, 0, 0)} for t in ("current", "loose")}}
+    t = summarize([s9, s10, car], settings)
+    # pendulum and arm pooled by summing, the car apart
+    assert t["current"]["groups"]["pendulum/cartpole/arm"] == n(2, 1, 1, 0, 1, 0)
+    assert t["loose"]["groups"]["pendulum/cartpole/arm"] == n(2, 2, 1, 1, 1, 1)
+    assert t["loose"]["groups"]["rc_car"] == n(1, 1, 0, 0, 0, 0) and t["current"]["changed"] == []
     assert [(c["case"], c["stored"], c["now"]) for c in t["loose"]["changed"]] == [
         ("b", "none", "backlash"), ("c", "none", "sensor_bias"), ("d", "unexplained", "joint_viscous_damping")]
 
