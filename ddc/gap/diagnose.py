@@ -87,6 +87,13 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   alone dropped it and let a quadratic drag through). A drift makes the answer
   ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
   check off. Not applied to ``external_disturbance`` or pairs.
+  With ``stability_position`` an effect on joints or actuators (:data:`POSITION_SPLIT_EFFECTS`)
+  is also refitted on the windows of lower and of higher mean position of the joints that carry
+  it (weighted as for the speed split; :func:`window_positions`), under the same rule. A
+  constant force offset fits the same wherever the joint is; a position law the library lacks
+  does not: a cogging torque :math:`A \sin(N q + \phi)` or a spring fitted as an actuator bias
+  needs a different offset on each side (three of the arm's cogging torques, arm-14-010, 16-003
+  and 21-010, were named actuator bias with the speed split alone).
 * Adequacy: a candidate's ``residual_ratio`` is its median held-out window error over the noise
   floor (1: explained down to the noise). When the best single leaves more than
   ``adequacy_ratio`` (5) noise floors, pairs are tried even above ``pair_threshold``, and a pair
@@ -224,6 +231,9 @@ class DiagnoseConfig:
     stability_edge_sd: a half's parameter within ``bound_tol`` of a box edge is left out of the
       drift test only if it is also within this many of its own sds of that edge; 0 leaves out
       every parameter within ``bound_tol`` (the rule before).
+    stability_position: also refit a joint or actuator effect on the windows of low and of high
+      position of the joints that carry it (module docstring); a drift there counts as one
+      between the speed halves. False: the speed split alone (the rule before).
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
@@ -275,6 +285,7 @@ class DiagnoseConfig:
     stability_rel: float = 0.3
     stability_decides: bool = True
     stability_edge_sd: float = 2.0
+    stability_position: bool = True
     focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
@@ -799,6 +810,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
             and b0["effect"] != "external_disturbance"):
         b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers)
+        if cfg.stability_position:
+            st = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers,
+                                   split="position")
+            if st is not None:
+                b0["stability_position"] = st
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
@@ -943,7 +959,9 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                      + (f"; an answer above {cfg.inadequate_ratio:g} is 'unexplained' wherever its fit lies "
                         f"(decision['partial'] keeps it)" if cfg.inadequate_ratio > 0 else "")),
         "stability": (f"the named single effect refitted on the slow and the fast half of the training "
-                      f"windows; in sd-whitened coordinates a difference with chi2 p < "
+                      f"windows" + (" (and a joint or actuator effect on the low- and the high-position half)"
+                                    if cfg.stability_position else "") +
+                      f"; in sd-whitened coordinates a difference with chi2 p < "
                       f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
                       f"deviation from neutral is a drift (parameters within {cfg.bound_tol} of a box edge and "
                       f"{cfg.stability_edge_sd:g} of their sds of it left out): "
@@ -1224,8 +1242,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         best, focus_info = focused_evidence(singles, focus, cfg)
     focused = best is not None and best.get("evidence") == "focused"
     for r in singles:
-        if r.get("stability"):
-            r["stability"]["drift"] = drifts(r["stability"], cfg, box)
+        for k in ("stability", "stability_position"):
+            if r.get(k):
+                r[k]["drift"] = drifts(r[k], cfg, box) and (k == "stability" or cfg.stability_position)
     bb_shrink = bb["shrink"] if bb else float("nan")
     loc_note = (f"; {', '.join(loc_all)} each explain the held-out windows above {cfg.localized_ratio:g}x the noise "
                 f"floor, so those windows do not single one out" if len(loc_all) > 1 else "")
@@ -1256,7 +1275,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but its typical held-out "
                   f"window error stays {_rr(best):.3g}x the noise floor (> {cfg.inadequate_ratio:g}): "
                   f"it is a part of the gap, not its law (the library lacks what leaves the rest)")
-    elif best.get("stability") and best["stability"]["drift"] and cfg.stability_decides:
+    elif _drifted(best) and cfg.stability_decides:
         best_effect = "unexplained"
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {_drift_text(best, cfg, box)}: "
                   f"the gap follows a law the library lacks")
@@ -1285,7 +1304,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         if _rr(best) > cfg.adequacy_ratio:
             reason += (f"; partial: its typical held-out window error stays {_rr(best):.3g}x the noise "
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
-        if best.get("stability") and best["stability"]["drift"]:
+        if _drifted(best):
             reason += f"; caution: {_drift_text(best, cfg, box)} (possibly a look-alike of a law the library lacks)"
     alternatives = []
     if best is not None and best_effect == best["effect"]:
@@ -1333,11 +1352,18 @@ def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
     return sorted(out, key=lambda a: -a["shrink"])
 
 
+def _drifted(r: dict) -> str | None:
+    """The first stability record of ``r`` (speed, then position) that drifts, else None."""
+    return next((k for k in ("stability", "stability_position") if r.get(k) and r[k].get("drift")), None)
+
+
 def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
-    st = r["stability"]
+    key = _drifted(r) or "stability"
+    st = r[key]
     w = _whitened(st, box, cfg.bound_tol, cfg.stability_edge_sd)
     j = int(w["dominant"])
-    return (f"its fit differs between the slow and the fast half of the data (chi2 p = {w['p']:.2g}, "
+    halves = "the low- and the high-position" if key == "stability_position" else "the slow and the fast"
+    return (f"its fit differs between {halves} half of the data (chi2 p = {w['p']:.2g}, "
             f"difference {w['rel']:.2f} of its size; most in {st['names'][j]}: {st['slow'][j]:.4g} vs "
             f"{st['fast'][j]:.4g}, {st['z'][j]:.1f} sd)")
 
@@ -1442,9 +1468,64 @@ def window_speeds(y, mask, dims, sig, weights: dict | None = None) -> np.ndarray
     return np.sqrt(per @ wv)
 
 
-def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers: int = 1) -> dict:
+#: effects whose parameters each sit on one joint (its dof, its actuator's joint, its sensor), so
+#: that the windows can be split by where that joint is (``stability_position``)
+POSITION_SPLIT_EFFECTS = PER_DOF_EFFECTS + ("actuator_gain", "actuator_bias", "sensor_bias")
+
+
+def position_weights(lay, fr: FitResult, dims, mj) -> dict:
+    r"""Weights of the measured position channels in the position split of ``fr``'s effect.
+
+    Each parameter of a :data:`POSITION_SPLIT_EFFECTS` effect acts on one joint (a dof's joint,
+    an actuator's transmission joint, a sensor's joint); the weight of joint ``j`` is the summed
+    :math:`z^2` of its parameters (as in :func:`stability_weights`), normalized to sum 1. Returns
+    ``{"qpos:<joint>": weight}``; empty for other effects, for actuators without a joint
+    transmission, or when no carrying joint's position is measured.
+    """
+    if fr.name not in POSITION_SPLIT_EFFECTS:
+        return {}
+    s0 = lay.slices[fr.name].start
+    targets = lay.index[fr.name]
+    act_joint = {}
+    if fr.name.startswith("actuator_"):
+        for a in range(mj.nu):
+            if int(mj.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+                an = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+                jn = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, int(mj.actuator_trnid[a, 0]))
+                if an is not None and jn is not None:
+                    act_joint[an] = jn
+    sd = np.nan_to_num(np.asarray(fr.sd, float), nan=np.inf)
+    z2 = ((fr.theta[fr.idx] - lay.neutral[fr.idx]) / np.maximum(sd, 1e-300)) ** 2
+    w = {}
+    for k, i in enumerate(fr.idx):
+        t = targets[int(i) - s0]
+        ch = f"qpos:{act_joint.get(t) if fr.name.startswith('actuator_') else t}"
+        if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
+            w[ch] = w.get(ch, 0.0) + float(z2[k])
+    tot = sum(w.values())
+    return {c: v / tot for c, v in w.items()} if tot > 0 else {}
+
+
+def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:
+    r"""Position of each window for the position split: ``[n]``, :math:`\sum_c w_c ar q_c / \sigma_c`
+    over the measured position channels ``c`` of ``weights`` (:func:`position_weights`), the means
+    over each window's valid steps (signed: a spring or a cogging torque acts by where the joint is)."""
+    y, mask = np.asarray(y, float), np.asarray(mask, float)
+    cols = [i for i, d in enumerate(dims) if d in weights]
+    wv = np.array([weights[dims[i]] for i in cols])
+    q = y[:, :, cols] / np.asarray(sig, float)[cols]
+    mk = mask[:, :, cols]
+    mean = np.sum(q * mk, axis=1) / np.maximum(mk.sum(axis=1), 1)  # [n, c]
+    return mean @ wv
+
+
+def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers: int = 1,
+                      split: str = "speed") -> dict | None:
     """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w`` (the
     two refits in ``workers`` threads: the full fit has compiled what they call).
+    ``split="position"``: on the windows of lower and of higher position of the joints that carry
+    it (:func:`position_weights`, :func:`window_positions`; the record's ``slow``/``fast`` are then
+    the low and the high half); None when the effect has no such joint.
 
     Speed of a window: :func:`window_speeds` with :func:`stability_weights` (the speed of the dofs
     that carry a per-dof effect; else all measured velocities normalized by their scales).
@@ -1453,13 +1534,19 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers
     sd_fast²)`` and ``rel_j = |Δ_slow − Δ_fast| / ((|Δ_slow| + |Δ_fast|) / 2)`` for the report;
     :func:`drifts` decides on their whitened norms.
     """
-    wts = stability_weights(lay, fr, ds.dims)
-    speed = window_speeds(w.y, w.mask, ds.dims, ds.sig, wts)
-    order = np.argsort(speed, kind="stable")
+    if split == "position":
+        wts = position_weights(lay, fr, ds.dims, plant.mj)
+        if not wts:
+            return None
+        stat = window_positions(w.y, w.mask, ds.dims, ds.sig, wts)
+    else:
+        wts = stability_weights(lay, fr, ds.dims)
+        stat = window_speeds(w.y, w.mask, ds.dims, ds.sig, wts)
+    order = np.argsort(stat, kind="stable")
     half = w.n // 2
     idx = fr.idx
-    out = {"split": "speed", "split_weights": wts, "names": [lay.names[i] for i in idx],
-           "n_windows": [int(half), int(w.n - half)], "speed_median": float(np.median(speed))}
+    out = {"split": split, "split_weights": wts, "names": [lay.names[i] for i in idx],
+           "n_windows": [int(half), int(w.n - half)], f"{split}_median": float(np.median(stat))}
     subs = (order[:half], order[half:])
     refit = _map_threads(lambda k: fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(subs[k])), ds.sig,
                                                  fcfg, starts=[fr.s], x0_noise=x0n, seed=seed),

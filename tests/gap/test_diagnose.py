@@ -108,6 +108,34 @@ def test_unexplained_out_of_library(tmp_path):
     assert "black box" not in redecide(tmp_path / "d", blackbox=False)["decision"]["reason"]
 
 
+@pytest.mark.parametrize("law", ["spring", "bias"])
+def test_position_split_tells_a_spring_from_an_actuator_bias(tmp_path, law):
+    # a weak spring about q0 = 2 rad is, over the pendulum's swing, mostly a constant torque: an
+    # actuator bias explains 79 % of it, down to the noise (no adequacy flag), and the slow and
+    # the fast windows fit the same offset. Only where the joint is tells them apart: the windows
+    # of low and of high angle need different offsets. A true bias fits the same on both.
+    from ddc.gap import redecide
+
+    f = {"spring": lambda t, q, v: np.array([-0.005 * (q[0] - 2.0)]),
+         "bias": lambda t, q, v: np.array([0.01])}[law]
+    effs = ("actuator_bias", "joint_viscous_damping", "actuator_gain")
+    d = diagnose(PEND, [_log(tmp_path, law, dur=20.0, seed=5, qfrc_fn=f)], _cfg(effects=effs, blackbox=False))
+    bias = next(r for r in d.ranking if r["effect"] == "actuator_bias")
+    assert bias["significant"] and not bias["stability"]["drift"], d.summary()  # the speed halves agree
+    assert bias["stability_position"]["split"] == "position"
+    assert bias["stability_position"]["split_weights"] == {"qpos:hinge": 1.0}
+    d.write(tmp_path / "d", html=False)
+    speed_only = redecide(tmp_path / "d", stability_position=False)
+    assert speed_only["best_effect"] == "actuator_bias"
+    if law == "spring":
+        assert bias["stability_position"]["drift"] and d.best_effect == "unexplained", d.summary()
+        assert "low- and the high-position half" in d.data["decision"]["reason"]
+        assert redecide(tmp_path / "d")["best_effect"] == "unexplained"
+    else:
+        assert not bias["stability_position"]["drift"] and d.best_effect == "actuator_bias", d.summary()
+        assert abs(bias["params"]["actuator_bias[motor]"] - 0.01) < 0.002
+
+
 @pytest.mark.slow
 def test_push_is_an_external_disturbance(tmp_path):
     push = lambda t, q, v: np.array([3.0 * np.exp(-0.5 * ((t - 7.3) / 0.03) ** 2)])
