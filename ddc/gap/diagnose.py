@@ -1507,7 +1507,7 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
 
 
 def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:
-    r"""Position of each window for the position split: ``[n]``, :math:`\sum_c w_c ar q_c / \sigma_c`
+    r"""Position of each window for the position split: ``[n]``, :math:`\sum_c w_c \bar q_c / \sigma_c`
     over the measured position channels ``c`` of ``weights`` (:func:`position_weights`), the means
     over each window's valid steps (signed: a spring or a cogging torque acts by where the joint is)."""
     y, mask = np.asarray(y, float), np.asarray(mask, float)
