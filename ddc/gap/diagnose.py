@@ -1436,13 +1436,19 @@ def stability_weights(lay, fr: FitResult, dims) -> dict:
     """
     if fr.name not in PER_DOF_EFFECTS:
         return {}
+    return _z2_weights(lay, fr, dims, lambda joint: f"qvel:{joint}")
+
+
+def _z2_weights(lay, fr: FitResult, dims, channel) -> dict:
+    """``{channel(target): Σ z²}`` over ``fr``'s parameters (``target``: the model object of
+    ``lay.index`` the parameter acts on), restricted to measured ``dims``, normalized to sum 1."""
     s0 = lay.slices[fr.name].start
-    joints = lay.index[fr.name]
+    targets = lay.index[fr.name]
     sd = np.nan_to_num(np.asarray(fr.sd, float), nan=np.inf)
     z2 = ((fr.theta[fr.idx] - lay.neutral[fr.idx]) / np.maximum(sd, 1e-300)) ** 2
     w = {}
     for k, i in enumerate(fr.idx):
-        ch = f"qvel:{joints[int(i) - s0]}"
+        ch = channel(targets[int(i) - s0])
         if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
             w[ch] = w.get(ch, 0.0) + float(z2[k])
     tot = sum(w.values())
@@ -1484,26 +1490,16 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
     """
     if fr.name not in POSITION_SPLIT_EFFECTS:
         return {}
-    s0 = lay.slices[fr.name].start
-    targets = lay.index[fr.name]
+    if not fr.name.startswith("actuator_"):  # dof and sensor targets are joint names
+        return _z2_weights(lay, fr, dims, lambda joint: f"qpos:{joint}")
     act_joint = {}
-    if fr.name.startswith("actuator_"):
-        for a in range(mj.nu):
-            if int(mj.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
-                an = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
-                jn = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, int(mj.actuator_trnid[a, 0]))
-                if an is not None and jn is not None:
-                    act_joint[an] = jn
-    sd = np.nan_to_num(np.asarray(fr.sd, float), nan=np.inf)
-    z2 = ((fr.theta[fr.idx] - lay.neutral[fr.idx]) / np.maximum(sd, 1e-300)) ** 2
-    w = {}
-    for k, i in enumerate(fr.idx):
-        t = targets[int(i) - s0]
-        ch = f"qpos:{act_joint.get(t) if fr.name.startswith('actuator_') else t}"
-        if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
-            w[ch] = w.get(ch, 0.0) + float(z2[k])
-    tot = sum(w.values())
-    return {c: v / tot for c, v in w.items()} if tot > 0 else {}
+    for a in range(mj.nu):
+        if int(mj.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+            an = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+            jn = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, int(mj.actuator_trnid[a, 0]))
+            if an is not None and jn is not None:
+                act_joint[an] = jn
+    return _z2_weights(lay, fr, dims, lambda act: f"qpos:{act_joint[act]}" if act in act_joint else None)
 
 
 def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:

@@ -330,6 +330,38 @@ def test_alternatives_list_what_the_heldout_windows_cannot_separate():
     assert run([entry("armature", E0 * 0.999)])["alternatives"] == []
 
 
+def test_position_split_weights_the_joints_that_carry_the_effect_and_splits_by_signed_mean():
+    from types import SimpleNamespace
+
+    import mujoco
+
+    from ddc.gap.diagnose import position_weights, window_positions
+
+    mj = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body><joint name="j0"/><geom size=".1"/>
+      <body><joint name="j1"/><geom size=".1"/></body></body></worldbody>
+      <actuator><motor name="m1" joint="j1"/><motor name="m0" joint="j0"/></actuator></mujoco>""")
+    dims = ["qpos:j0", "qpos:j1", "qvel:j0", "qvel:j1"]
+    lay = SimpleNamespace(slices={"actuator_bias": slice(0, 2), "joint_viscous_damping": slice(2, 4)},
+                          index={"actuator_bias": ["m1", "m0"], "joint_viscous_damping": ["j0", "j1"]},
+                          neutral=np.zeros(4))
+    theta = np.array([0.5, 0.01, 0.0, 0.2])
+    bias = SimpleNamespace(name="actuator_bias", idx=np.array([0, 1]), theta=theta, sd=np.array([0.1, 0.1]))
+    # actuators map to their transmission joints: m1 (z = 5) acts on j1, m0 (z = 0.1) on j0
+    w = position_weights(lay, bias, dims, mj)
+    assert w["qpos:j1"] == pytest.approx(25.0 / 25.01) and w["qpos:j0"] == pytest.approx(0.01 / 25.01)
+    damp = SimpleNamespace(name="joint_viscous_damping", idx=np.array([2, 3]), theta=theta, sd=np.array([0.1, 0.1]))
+    assert position_weights(lay, damp, dims, mj) == {"qpos:j1": 1.0}  # j0's damping sits at neutral
+    assert position_weights(lay, SimpleNamespace(**{**vars(bias), "name": "body_mass"}), dims, mj) == {}
+    # signed window means, so that a joint held at -1 and one held at +1 fall on opposite sides
+    y = np.zeros((4, 5, 4))
+    y[:, :, 1] = np.array([-1.0, -0.5, 0.5, 1.0])[:, None]
+    mask = np.ones_like(y)
+    mask[3, 2:, 1] = 0.0
+    y[3, 2:, 1] = 99.0  # masked steps do not count
+    pos = window_positions(y, mask, dims, np.array([1.0, 2.0, 1.0, 1.0]), {"qpos:j1": 1.0})
+    np.testing.assert_allclose(pos, [-0.5, -0.25, 0.25, 0.5])
+
+
 def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
     """A per-dof effect splits the windows by the speed of its own dofs (weights: squared whitened
     deviations from neutral), not by the speed of whatever joint moves most."""
