@@ -65,7 +65,7 @@ SETTINGS = (
     ("stability_position=false", {"stability_position": False},
      "speed split alone (the position split of fa555a0 off; seeds fitted before it have no position refits)"),
     ("stability_edge_sd=0", {"stability_edge_sd": 0.0},
-     "drift test leaves out every parameter near a box edge, however many sds away (2; 0 before this row)"),
+     "drift test leaves out every parameter near a box edge, however many sds away (2; 0 before 51c24cb)"),
     ("no black box", {"blackbox": False}, "decide without the GRU residual model"),
 )
 

@@ -352,6 +352,13 @@ def test_position_split_weights_the_joints_that_carry_the_effect_and_splits_by_s
     damp = SimpleNamespace(name="joint_viscous_damping", idx=np.array([2, 3]), theta=theta, sd=np.array([0.1, 0.1]))
     assert position_weights(lay, damp, dims, mj) == {"qpos:j1": 1.0}  # j0's damping sits at neutral
     assert position_weights(lay, SimpleNamespace(**{**vars(bias), "name": "body_mass"}), dims, mj) == {}
+    # an unnamed actuator goes by the layout's name for it, "actuator<i>"
+    mj2 = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body><joint name="j0"/><geom size=".1"/>
+      </body></worldbody><actuator><motor joint="j0"/></actuator></mujoco>""")
+    lay2 = SimpleNamespace(slices={"actuator_bias": slice(0, 1)}, index={"actuator_bias": ["actuator0"]},
+                           neutral=np.zeros(1))
+    one = SimpleNamespace(name="actuator_bias", idx=np.array([0]), theta=np.array([0.3]), sd=np.array([0.1]))
+    assert position_weights(lay2, one, dims, mj2) == {"qpos:j0": 1.0}
     # signed window means, so that a joint held at -1 and one held at +1 fall on opposite sides
     y = np.zeros((4, 5, 4))
     y[:, :, 1] = np.array([-1.0, -0.5, 0.5, 1.0])[:, None]
