@@ -97,7 +97,8 @@ def main(argv=None) -> int:
             cache.mkdir(parents=True, exist_ok=True)
             cached = sum(1 for _ in cache.iterdir())  # 0: this run compiles everything, whatever --cache says
             ddir = g.case_dir / f"diagnosis_{mode}_w{nw}"
-            env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT),
+            # ROOT goes first, but the caller's path stays: wheels installed with --target (the device) live there.
+            env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONPATH": os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH", "")] if p]),
                    "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
             load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
             print(f"[gap_timing] {system} ({args.duration:g} s log, {mode} cache, fit_workers={nw}) ...", flush=True)
