@@ -180,7 +180,7 @@ import numpy as np
 from ddc._json import jsonable
 from ddc._paths import git_commit
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
-from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, _name, build_layout
+from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, _name, actuator_joint, build_layout
 from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues,
                          signflip_pvalue, window_errors, window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
@@ -1496,10 +1496,10 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
     # a log can only measure a named joint
     act_joint = {}
     for a in range(mj.nu):
-        if int(mj.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
-            jn = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, int(mj.actuator_trnid[a, 0]))
-            if jn is not None:
-                act_joint[_name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")] = jn
+        j = actuator_joint(mj, a)
+        jn = None if j is None else mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if jn is not None:
+            act_joint[_name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")] = jn
     return _z2_weights(lay, fr, dims, lambda act: f"qpos:{act_joint[act]}" if act in act_joint else None)
 
 

@@ -179,6 +179,14 @@ def _name(m, obj, i, prefix):
     return mujoco.mj_id2name(m, obj, i) or f"{prefix}{i}"
 
 
+def actuator_joint(m: mujoco.MjModel, a: int) -> int | None:
+    """The joint id that actuator ``a`` drives through a joint transmission; None for any other
+    transmission (tendon, site, body), which has no single joint to charge the effect to."""
+    if int(m.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+        return None
+    return int(m.actuator_trnid[a, 0])
+
+
 def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_windows=()) -> Layout:
     """Build θ's layout and priors.
 
@@ -256,10 +264,10 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     bl_ok = []
     bl_dof = []
     for a in range(nu):
-        ok = int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT) and fixed[a]
+        j = actuator_joint(m, a)
+        ok = j is not None and fixed[a]
         d = -1
         if ok:
-            j = int(m.actuator_trnid[a, 0])
             ok = int(m.jnt_type[j]) in (_HINGE, _SLIDE)
             d = int(m.jnt_dofadr[j])
         bl_ok.append(ok)

@@ -61,7 +61,7 @@ import math
 import mujoco
 import numpy as np
 
-from ddc.gap.effects import K_EVENTS
+from ddc.gap.effects import K_EVENTS, _name, actuator_joint
 
 __all__ = ["one_step", "host_pass", "detect_events", "localize", "horizon_curves"]
 
@@ -387,9 +387,10 @@ def localize(m: mujoco.MjModel, ds, onestep, host, win_err2, win_mask, events, *
         bodies[jd["body"]] += jd["share"]
     acts = {}
     for a in range(m.nu):
-        an = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator{a}"
-        if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
-            jn = jnames[int(m.actuator_trnid[a, 0])]
+        an = _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
+        j = actuator_joint(m, a)
+        if j is not None:
+            jn = jnames[j]
             acts[an] = {"joint": jn, "share": joints[jn]["share"]}
         else:
             acts[an] = {"joint": None, "share": None}

@@ -9,7 +9,7 @@ import pytest
 import mujoco
 from ddc._paths import asset
 from ddc.gap.diagnose import get_plant
-from ddc.gap.effects import EFFECT_NAMES, EFFECTS, TINY_FRICTION, build_layout
+from ddc.gap.effects import EFFECT_NAMES, EFFECTS, TINY_FRICTION, actuator_joint, build_layout
 from ddc.gap.simulate import make_windows
 from ddc.gap.synth import excitation, simulate_log
 
@@ -46,6 +46,15 @@ def _theta(lay, **vals):
 def _pred(plant, th, w):
     ys, aux = plant.predict(th, w)
     return ys, aux
+
+
+def test_actuator_joint_is_the_transmission_joint_or_none():
+    xml = """<mujoco><worldbody><site name="anchor"/>
+      <body><joint name="a" type="hinge"/><geom size="0.1" mass="1"/><site name="s"/>
+        <body pos="0 0 1"><joint name="b" type="slide"/><geom size="0.1" mass="1"/></body></body></worldbody>
+      <actuator><motor joint="b"/><motor joint="a"/><motor site="s" gear="0 0 0 1 0 0"/></actuator></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert [actuator_joint(m, a) for a in range(m.nu)] == [1, 0, None]
 
 
 def test_library_names_are_the_issue_names():
