@@ -38,6 +38,16 @@ TARGET_S = 120.0
 STAGES = ("build_s", "localize_s", "fit_singles_s", "fit_pairs_s", "blackbox_s", "stability_s")
 
 
+def child_env(cache: Path, environ=None) -> dict:
+    """The timed child's environment: its own compilation cache, CPU unless told otherwise, and
+    ROOT first on ``PYTHONPATH`` with the caller's entries kept after it (the device machine's
+    wheels are installed with ``pip --target`` and found only through them)."""
+    environ = dict(os.environ if environ is None else environ)
+    path = [str(ROOT)] + [p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    return {**environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONPATH": os.pathsep.join(path),
+            "JAX_PLATFORMS": environ.get("JAX_PLATFORMS", "cpu")}
+
+
 def _child(case_dir: str, out_dir: str, fit_workers: int = 0) -> int:
     """The timed process: load the case, diagnose with the default config, write the report."""
     from ddc.gap import benchmark as B
@@ -97,9 +107,7 @@ def main(argv=None) -> int:
             cache.mkdir(parents=True, exist_ok=True)
             cached = sum(1 for _ in cache.iterdir())  # 0: this run compiles everything, whatever --cache says
             ddir = g.case_dir / f"diagnosis_{mode}_w{nw}"
-            # ROOT goes first, but the caller's path stays: wheels installed with --target (the device) live there.
-            env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONPATH": os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH", "")] if p]),
-                   "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
+            env = child_env(cache)
             load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
             print(f"[gap_timing] {system} ({args.duration:g} s log, {mode} cache, fit_workers={nw}) ...", flush=True)
             t0 = time.time()

@@ -292,3 +292,15 @@ def test_sensitivity_refuses_an_unknown_setting(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--settings", "stability_edge_sd=3", "--seeds", "17", "--car-seeds", ""])
     assert e.value.code == 2 and "unknown settings ['stability_edge_sd=3']" in capsys.readouterr().err
+
+
+def test_timing_child_keeps_the_callers_python_path(tmp_path):
+    import os
+
+    from benchmarks.gap_timing import child_env
+    from ddc._paths import ROOT
+
+    env = child_env(tmp_path, {"PYTHONPATH": os.pathsep.join(["/opt/site", "", "/x"]), "JAX_PLATFORMS": "cuda"})
+    assert env["PYTHONPATH"].split(os.pathsep) == [str(ROOT), "/opt/site", "/x"]
+    assert env["JAX_PLATFORMS"] == "cuda" and env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path)
+    assert child_env(tmp_path, {})["PYTHONPATH"] == str(ROOT) and child_env(tmp_path, {})["JAX_PLATFORMS"] == "cpu"
