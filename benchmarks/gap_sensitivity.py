@@ -18,7 +18,7 @@ rules were made, so this measures how flat the accuracy is around the chosen thr
 out-of-sample accuracy.
 
 Run: ``python -m benchmarks.gap_sensitivity --out benchmarks/results/gap_sensitivity
-[--seeds 9-20] [--car-seeds 7,15] [--workers 2] [--settings TAG,...]``; ``--quick``: seed 17 and two settings.
+[--seeds stored] [--car-seeds 7,15] [--workers 2] [--settings TAG,...]``; ``--quick``: seed 17 and two settings.
 Writes ``results.json`` (counts per setting and group, changed cases), ``results.md`` and
 ``sensitivity.png`` (top-1 and not-in-library false attribution per setting).
 """
@@ -187,7 +187,16 @@ def plot(table: dict, path: Path, group: str = "pendulum/cartpole/arm") -> Path:
     return path
 
 
+def stored_seeds(first: int = 9) -> list[int]:
+    """The pendulum/cartpole/arm seeds from ``first`` on whose diagnoses are stored (``diagnoses.tgz``)."""
+    found = (d.name.removeprefix("gap_benchmark_seed") for d in RESULTS.glob("gap_benchmark_seed*"))
+    return sorted(int(n) for n in found
+                  if n.isdigit() and int(n) >= first and (RESULTS / f"gap_benchmark_seed{n}" / "diagnoses.tgz").exists())
+
+
 def _ints(spec: str) -> list[int]:
+    if spec == "stored":
+        return stored_seeds()
     out = []
     for part in filter(None, spec.split(",")):
         a, _, b = part.partition("-")
@@ -198,7 +207,8 @@ def _ints(spec: str) -> list[int]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="benchmarks.gap_sensitivity", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=RESULTS / "gap_sensitivity")
-    ap.add_argument("--seeds", default="9-20", help="pendulum/cartpole/arm seeds, e.g. 9-18 or 9,12")
+    ap.add_argument("--seeds", default="stored", help="pendulum/cartpole/arm seeds, e.g. 9-18 or 9,12; "
+                    "'stored' (default): every seed from 9 on with stored diagnoses")
     ap.add_argument("--car-seeds", default="7,15", help="rc_car seeds ('' for none)")
     ap.add_argument("--workers", type=int, default=2, help="processes, one seed each at a time")
     ap.add_argument("--settings", default="", help="only these setting tags (comma-separated, the current "

@@ -304,3 +304,16 @@ def test_timing_child_keeps_the_callers_python_path(tmp_path):
     assert env["PYTHONPATH"].split(os.pathsep) == [str(ROOT), "/opt/site", "/x"]
     assert env["JAX_PLATFORMS"] == "cuda" and env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path)
     assert child_env(tmp_path, {})["PYTHONPATH"] == str(ROOT) and child_env(tmp_path, {})["JAX_PLATFORMS"] == "cpu"
+
+
+def test_sensitivity_default_seeds_are_every_stored_seed_from_9(tmp_path, monkeypatch):
+    import benchmarks.gap_sensitivity as S
+
+    for n, tgz in [(8, True), (9, True), (10, False), (12, True), (30, True)]:
+        d = tmp_path / f"gap_benchmark_seed{n}"
+        d.mkdir()
+        if tgz:
+            (d / "diagnoses.tgz").write_bytes(b"")
+    (tmp_path / "gap_benchmark_seed12_rc_car").mkdir()
+    monkeypatch.setattr(S, "RESULTS", tmp_path)
+    assert S._ints("stored") == [9, 12, 30] and S._ints("9-10,12") == [9, 10, 12]
