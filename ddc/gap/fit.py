@@ -262,16 +262,6 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
                 if fj is not None:
                     s[n:] = fj
                 pts.append(s)
-        # one actuator's gap while the others stay closed: from a common gap the fit does not
-        # separate the joints (the cost is flat or stepped in each gap), so a backlash on one arm
-        # joint came out as the same grid value on both (arm-26-012: 0.030 and 0.029 rad for a
-        # true 0.038 on joint1 alone); up to 6 actuators, to bound the cost, as for saturation
-        if 1 < n <= 6:
-            for a in range(n):
-                for f in (0.05, 0.15, 0.3, 0.5):
-                    s = neu.copy()
-                    s[a] = f
-                    pts.append(s)
     elif effect == "ground_friction":
         pts += [at(np.array([0.5])), at(np.array([2.0]))]
     return pts

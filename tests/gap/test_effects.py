@@ -289,28 +289,6 @@ def test_saturation_starts_include_one_motor_at_a_time():
     assert sorted(single) == sorted([(f, 1.0) for f in (0.6, 0.35, 0.1)] + [(1.0, f) for f in (0.6, 0.35, 0.1)])
 
 
-def test_backlash_starts_include_one_joint_at_a_time():
-    """A gap on one of several joints: from a common gap the fit kept both arm joints at the same
-    grid value (arm-26-012), so each actuator also gets its own gap grid, the others closed."""
-    from ddc.gap.fit import initial_points
-
-    m = mujoco.MjModel.from_xml_path(str(asset("planar_arm_2.xml")))
-    nv, nu = m.nv, m.nu
-    sc = {"tau": np.ones(nv), "vel": np.ones(nv), "Mdiag": np.ones(nv), "fmax": np.full(nu, 2.0), "dt": 0.01}
-    lay = build_layout(m, sc, [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)])
-    idx = lay.indices("backlash")
-    assert len(idx) == 2 * nu  # a gap and a rotor inertia per actuator
-    pts = np.array(initial_points(lay, "backlash", idx, sc))
-    gaps, rotor = pts[:, :nu], pts[:, nu:]
-    assert np.allclose(gaps[0], 0.0)  # neutral: closed
-    common = [tuple(g) for g in gaps[1:] if g[0] == g[1]]
-    single = sorted(tuple(g) for g, r in zip(gaps[1:], rotor[1:]) if g[0] != g[1])
-    assert len(common) == 8
-    assert single == sorted([(f, 0.0) for f in (0.05, 0.15, 0.3, 0.5)] + [(0.0, f) for f in (0.05, 0.15, 0.3, 0.5)])
-    # the one-joint starts keep the neutral rotor
-    assert all(np.allclose(r, rotor[0]) for g, r in zip(gaps[1:], rotor[1:]) if g[0] != g[1])
-
-
 def test_pulse_box_covers_pushes_on_unactuated_floating_base_dofs():
     # a free base's horizontal dofs have no actuator and almost no gravity load: the force scale
     # alone (1e-3 here) boxed a car's 10 N pushes to a fraction of a newton (rc_car-7-018)
