@@ -189,9 +189,8 @@ def plot(table: dict, path: Path, group: str = "pendulum/cartpole/arm") -> Path:
 
 def stored_seeds(first: int = 9) -> list[int]:
     """The pendulum/cartpole/arm seeds from ``first`` on whose diagnoses are stored (``diagnoses.tgz``)."""
-    found = (d.name.removeprefix("gap_benchmark_seed") for d in RESULTS.glob("gap_benchmark_seed*"))
-    return sorted(int(n) for n in found
-                  if n.isdigit() and int(n) >= first and (RESULTS / f"gap_benchmark_seed{n}" / "diagnoses.tgz").exists())
+    found = (f.parent.name.removeprefix("gap_benchmark_seed") for f in RESULTS.glob("gap_benchmark_seed*/diagnoses.tgz"))
+    return sorted(int(n) for n in found if n.isdigit() and int(n) >= first)
 
 
 def _ints(spec: str) -> list[int]:
