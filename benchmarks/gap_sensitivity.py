@@ -45,7 +45,7 @@ DECISION_FIELDS = ("alpha", "min_shrink", "min_gain_floor", "complexity_penalty"
                    "disturbance_min_shrink", "disturbance_clean_shrink", "adequacy_ratio", "bound_tol",
                    "inadequate_ratio", "localized_ratio", "localized_min_windows", "localized_alpha",
                    "alternative_alpha", "stability_alpha", "stability_rel", "stability_decides", "stability_edge_sd",
-                   "stability_position", "focus_alpha", "focus_min_ratio", "blackbox")
+                   "stability_position", "stability_pairs", "focus_alpha", "focus_min_ratio", "blackbox")
 # (tag, overrides, what it asks); the current rules first: every other setting is read against it
 SETTINGS = (
     ("current rules", {}, "this commit's defaults"),
@@ -64,6 +64,8 @@ SETTINGS = (
     ("stability_alpha=0 (off)", {"stability_alpha": 0.0}, "no regime-stability check"),
     ("stability_position=false", {"stability_position": False},
      "speed split alone (the position split of fa555a0 off; seeds fitted before it have no position refits)"),
+    ("stability_pairs=false", {"stability_pairs": False},
+     "no drift test of a named pair (seeds fitted before the pair refits have none)"),
     ("stability_edge_sd=0", {"stability_edge_sd": 0.0},
      "drift test leaves out every parameter near a box edge, however many sds away (2; 0 before 51c24cb)"),
     ("no black box", {"blackbox": False}, "decide without the GRU residual model"),

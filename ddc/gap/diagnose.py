@@ -67,9 +67,10 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   box is significant and the best physical shrink is below ``unexplained_ratio`` × the black box
   shrink (or nothing physical is significant), or when nothing is significant although the gap is
   above ``unexplained_floor_ratio`` noise floors.
-* Regime stability: the named single effect is refitted on the slower and the faster half of the
-  training windows (their RMS normalized measured velocity; for a per-dof effect that of the dofs
-  carrying it, :func:`stability_weights`). A constant of physics fits the same
+* Regime stability: the named effect (a single or, with ``stability_pairs``, a pair) is refitted
+  on the slower and the faster half of the training windows (their RMS normalized measured
+  velocity; for a per-dof effect that of the dofs carrying it, for a pair that of its per-dof
+  members' dofs, :func:`stability_weights`). A constant of physics fits the same
   on both halves; a look-alike of an out-of-library law does not (quadratic drag fitted as viscous
   damping needs a larger coefficient at speed). In coordinates whitened by the halves' combined
   Gauss–Newton standard deviations :math:`s_j = (sd_{slow,j}^2 + sd_{fast,j}^2)^{1/2}`, with
@@ -86,7 +87,10 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   1.3 % of its box from the lower edge but 4.7 sd from it, 0.033 on the fast half; the box rule
   alone dropped it and let a quadratic drag through). A drift makes the answer
   ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
-  check off. Not applied to ``external_disturbance`` or pairs.
+  check off. Not applied to ``external_disturbance``. A pair is refitted from its joint fit, and
+  its whitened norm runs over both members' parameters: two true effects fit the same on both
+  halves, while a pair that stands in for a law the library lacks need not (before, a pair
+  passed unchecked: pendulum-25-010, a joint spring, was named COM offset + body mass).
   With ``stability_position`` an effect on joints or actuators (:data:`POSITION_SPLIT_EFFECTS`)
   is also refitted on the windows of lower and of higher mean position of the joints that carry
   it (weighted as for the speed split; :func:`window_positions`), under the same rule. A
@@ -231,6 +235,7 @@ class DiagnoseConfig:
     stability_edge_sd: a half's parameter within ``bound_tol`` of a box edge is left out of the
       drift test only if it is also within this many of its own sds of that edge; 0 leaves out
       every parameter within ``bound_tol`` (the rule before).
+    stability_pairs: apply the check (and its position split) to a named pair too.
     stability_position: also refit a joint or actuator effect on the windows of low and of high
       position of the joints that carry it (module docstring); a drift there counts as one
       between the speed halves. False: the speed split alone (the rule before).
@@ -286,6 +291,7 @@ class DiagnoseConfig:
     stability_decides: bool = True
     stability_edge_sd: float = 2.0
     stability_position: bool = True
+    stability_pairs: bool = True
     focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
@@ -807,7 +813,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
-    if (cfg.stability_alpha > 0 and b0 is not None and "+" not in b0["effect"]
+    if (cfg.stability_alpha > 0 and b0 is not None and ("+" not in b0["effect"] or cfg.stability_pairs)
             and b0["effect"] != "external_disturbance"):
         b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers)
         if cfg.stability_position:
@@ -958,8 +964,9 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                      f"(a stretched look-alike), otherwise a 'partial' caution"
                      + (f"; an answer above {cfg.inadequate_ratio:g} is 'unexplained' wherever its fit lies "
                         f"(decision['partial'] keeps it)" if cfg.inadequate_ratio > 0 else "")),
-        "stability": (f"the named single effect refitted on the slow and the fast half of the training "
-                      f"windows" + (" (and a joint or actuator effect on the low- and the high-position half)"
+        "stability": (f"the named single effect{' or pair' if cfg.stability_pairs else ''} refitted on the slow and "
+                      f"the fast half of the training windows" + (" (and a joint or actuator effect on the low- and "
+                                                                   "the high-position half)"
                                     if cfg.stability_position else "") +
                       f"; in sd-whitened coordinates a difference with chi2 p < "
                       f"{cfg.stability_alpha} and norm > {cfg.stability_rel} x the halves' mean "
@@ -1241,10 +1248,11 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
             and cfg.focus_alpha > 0 and focus is not None):
         best, focus_info = focused_evidence(singles, focus, cfg)
     focused = best is not None and best.get("evidence") == "focused"
-    for r in singles:
+    for r in singles + pairs:
         for k in ("stability", "stability_position"):
             if r.get(k):
-                r[k]["drift"] = drifts(r[k], cfg, box) and (k == "stability" or cfg.stability_position)
+                r[k]["drift"] = (drifts(r[k], cfg, box) and (k == "stability" or cfg.stability_position)
+                                 and ("+" not in r["effect"] or cfg.stability_pairs))
     bb_shrink = bb["shrink"] if bb else float("nan")
     loc_note = (f"; {', '.join(loc_all)} each explain the held-out windows above {cfg.localized_ratio:g}x the noise "
                 f"floor, so those windows do not single one out" if len(loc_all) > 1 else "")
@@ -1431,26 +1439,30 @@ def stability_weights(lay, fr: FitResult, dims) -> dict:
     whitened deviation of its fitted parameter from neutral (normalized to sum 1). A look-alike
     law shows in that dof's own speed (quadratic drag on a cart's slider, fitted as viscous
     damping, differed by 1–18 % between halves split by the speed of all joints, which the
-    pole's swing dominates). Returns ``{"qvel:<joint>": weight}``; empty (all measured velocities
-    alike) for other effects, or when no carrying dof's velocity is measured.
+    pole's swing dominates). A pair (``fr.effects`` of two) is split by its per-dof members' dofs.
+    Returns ``{"qvel:<joint>": weight}``; empty (all measured velocities alike) when no member is
+    per-dof, or when no carrying dof's velocity is measured.
     """
-    if fr.name not in PER_DOF_EFFECTS:
-        return {}
-    return _z2_weights(lay, fr, dims, lambda joint: f"qvel:{joint}")
+    return _z2_weights(lay, fr, dims, dict.fromkeys(PER_DOF_EFFECTS, lambda joint: f"qvel:{joint}"))
 
 
-def _z2_weights(lay, fr: FitResult, dims, channel) -> dict:
-    """``{channel(target): Σ z²}`` over ``fr``'s parameters (``target``: the model object of
-    ``lay.index`` the parameter acts on), restricted to measured ``dims``, normalized to sum 1."""
-    s0 = lay.slices[fr.name].start
-    targets = lay.index[fr.name]
+def _z2_weights(lay, fr: FitResult, dims, channels: dict) -> dict:
+    """``{channel(target): Σ z²}`` over the parameters of ``fr``'s member effects (a single effect
+    is its own one member) that ``channels`` maps (effect name -> ``channel(target)``, ``target``
+    the model object of ``lay.index`` the parameter acts on; None for no channel), restricted to
+    measured ``dims``, normalized to sum 1."""
     sd = np.nan_to_num(np.asarray(fr.sd, float), nan=np.inf)
     z2 = ((fr.theta[fr.idx] - lay.neutral[fr.idx]) / np.maximum(sd, 1e-300)) ** 2
     w = {}
-    for k, i in enumerate(fr.idx):
-        ch = channel(targets[int(i) - s0])
-        if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
-            w[ch] = w.get(ch, 0.0) + float(z2[k])
+    for eff in fr.effects:
+        if eff not in channels:
+            continue
+        sl, targets = lay.slices[eff], lay.index[eff]
+        for k, i in enumerate(fr.idx):
+            if sl.start <= int(i) < sl.stop:
+                ch = channels[eff](targets[int(i) - sl.start])
+                if ch in dims and np.isfinite(z2[k]) and z2[k] > 0:
+                    w[ch] = w.get(ch, 0.0) + float(z2[k])
     tot = sum(w.values())
     return {c: v / tot for c, v in w.items()} if tot > 0 else {}
 
@@ -1484,14 +1496,11 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
 
     Each parameter of a :data:`POSITION_SPLIT_EFFECTS` effect acts on one joint (a dof's joint,
     an actuator's transmission joint, a sensor's joint); the weight of joint ``j`` is the summed
-    :math:`z^2` of its parameters (as in :func:`stability_weights`), normalized to sum 1. Returns
-    ``{"qpos:<joint>": weight}``; empty for other effects, for actuators without a joint
-    transmission, or when no carrying joint's position is measured.
+    :math:`z^2` of its parameters (as in :func:`stability_weights`), normalized to sum 1; a pair
+    counts the parameters of its members that are such effects. Returns ``{"qpos:<joint>": weight}``;
+    empty when no member is such an effect, for actuators without a joint transmission, or when no
+    carrying joint's position is measured.
     """
-    if fr.name not in POSITION_SPLIT_EFFECTS:
-        return {}
-    if not fr.name.startswith("actuator_"):  # dof and sensor targets are joint names
-        return _z2_weights(lay, fr, dims, lambda joint: f"qpos:{joint}")
     # actuators by the names the layout gives them (effects._name: "actuator<i>" when unnamed);
     # a log can only measure a named joint
     act_joint = {}
@@ -1500,7 +1509,15 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
         jn = None if j is None else mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j)
         if jn is not None:
             act_joint[_name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")] = jn
-    return _z2_weights(lay, fr, dims, lambda act: f"qpos:{act_joint[act]}" if act in act_joint else None)
+
+    def by_actuator(act):
+        return f"qpos:{act_joint[act]}" if act in act_joint else None
+
+    def by_joint(joint):  # dof and sensor targets are joint names
+        return f"qpos:{joint}"
+
+    return _z2_weights(lay, fr, dims, {e: by_actuator if e.startswith("actuator_") else by_joint
+                                       for e in POSITION_SPLIT_EFFECTS})
 
 
 def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:

@@ -193,6 +193,21 @@ def test_drift_decides_by_default_and_cautions_on_request():
     assert dec["best_effect"] == "joint_viscous_damping" and "caution" in dec["reason"]
 
 
+def test_a_drifting_pair_is_unexplained_unless_pairs_are_exempt():
+    a = entry("actuator_bias", E0 * 0.6)
+    b = entry("joint_viscous_damping", E0 * 0.7)
+    pair = entry("actuator_bias+joint_viscous_damping", np.full(N, 1.0), {"actuator_bias[j]": 0.5,
+                                                                          "joint_viscous_damping[j]": 0.2}, n_params=2)
+    pair["p_value_vs_best_member"], pair["_better_shrink"], pair["_better"] = 1e-6, a["shrink"], "actuator_bias"
+    assert run([a, b], [pair])["best_effect"] == "actuator_bias+joint_viscous_damping"
+    pair["stability"] = _record([0.5, 0.1], [0.5, 0.3], [0.01, 0.01], [0.01, 0.01])
+    dec = run([a, b], [pair])
+    assert dec["best_effect"] == "unexplained" and "differs between the slow and the fast" in dec["reason"]
+    assert pair["stability"]["drift"]
+    dec = run([a, b], [pair], cfg=DiagnoseConfig(stability_pairs=False))
+    assert dec["best_effect"] == "actuator_bias+joint_viscous_damping" and not pair["stability"]["drift"]
+
+
 def test_drift_ignores_parameters_at_a_box_edge():
     # a parameter without effect slams from one edge of its box to the other between the halves,
     # with the tiny one-sided sd a Gauss-Newton fit reports at an active bound; the carrying
@@ -345,19 +360,28 @@ def test_position_split_weights_the_joints_that_carry_the_effect_and_splits_by_s
                           index={"actuator_bias": ["m1", "m0"], "joint_viscous_damping": ["j0", "j1"]},
                           neutral=np.zeros(4))
     theta = np.array([0.5, 0.01, 0.0, 0.2])
-    bias = SimpleNamespace(name="actuator_bias", idx=np.array([0, 1]), theta=theta, sd=np.array([0.1, 0.1]))
+    bias = SimpleNamespace(name="actuator_bias", effects=("actuator_bias",), idx=np.array([0, 1]), theta=theta,
+                           sd=np.array([0.1, 0.1]))
     # actuators map to their transmission joints: m1 (z = 5) acts on j1, m0 (z = 0.1) on j0
     w = position_weights(lay, bias, dims, mj)
     assert w["qpos:j1"] == pytest.approx(25.0 / 25.01) and w["qpos:j0"] == pytest.approx(0.01 / 25.01)
-    damp = SimpleNamespace(name="joint_viscous_damping", idx=np.array([2, 3]), theta=theta, sd=np.array([0.1, 0.1]))
+    damp = SimpleNamespace(name="joint_viscous_damping", effects=("joint_viscous_damping",), idx=np.array([2, 3]),
+                           theta=theta, sd=np.array([0.1, 0.1]))
     assert position_weights(lay, damp, dims, mj) == {"qpos:j1": 1.0}  # j0's damping sits at neutral
-    assert position_weights(lay, SimpleNamespace(**{**vars(bias), "name": "body_mass"}), dims, mj) == {}
+    assert position_weights(lay, SimpleNamespace(**{**vars(bias), "name": "body_mass", "effects": ("body_mass",)}),
+                            dims, mj) == {}
+    # a pair: its members' parameters together (z^2 25 + 0.01 on the bias, 4 on j1's damping)
+    pair = SimpleNamespace(name="actuator_bias+joint_viscous_damping", effects=("actuator_bias", "joint_viscous_damping"),
+                           idx=np.array([0, 1, 2, 3]), theta=theta, sd=np.array([0.1, 0.1, 0.1, 0.1]))
+    wp = position_weights(lay, pair, dims, mj)
+    assert wp["qpos:j1"] == pytest.approx(29.0 / 29.01) and wp["qpos:j0"] == pytest.approx(0.01 / 29.01)
     # an unnamed actuator goes by the layout's name for it, "actuator<i>"
     mj2 = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body><joint name="j0"/><geom size=".1"/>
       </body></worldbody><actuator><motor joint="j0"/></actuator></mujoco>""")
     lay2 = SimpleNamespace(slices={"actuator_bias": slice(0, 1)}, index={"actuator_bias": ["actuator0"]},
                            neutral=np.zeros(1))
-    one = SimpleNamespace(name="actuator_bias", idx=np.array([0]), theta=np.array([0.3]), sd=np.array([0.1]))
+    one = SimpleNamespace(name="actuator_bias", effects=("actuator_bias",), idx=np.array([0]), theta=np.array([0.3]),
+                          sd=np.array([0.1]))
     assert position_weights(lay2, one, dims, mj2) == {"qpos:j0": 1.0}
     # signed window means, so that a joint held at -1 and one held at +1 fall on opposite sides
     y = np.zeros((4, 5, 4))
@@ -381,15 +405,23 @@ def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
                           index={"joint_viscous_damping": ["hinge", "slider"], "body_mass": ["pole"]},
                           neutral=np.zeros(5))
     theta = np.array([0.0, 0.0, 0.0, 0.01, 3.0])
-    fr = SimpleNamespace(name="joint_viscous_damping", idx=np.array([3, 4]), theta=theta, sd=np.array([0.1, 0.3]))
+    fr = SimpleNamespace(name="joint_viscous_damping", effects=("joint_viscous_damping",), idx=np.array([3, 4]),
+                         theta=theta, sd=np.array([0.1, 0.3]))
     w = stability_weights(lay, fr, dims)
     assert w["qvel:slider"] == pytest.approx(100.0 / (100.0 + 0.01))  # z^2: 100 vs 0.01
     assert sum(w.values()) == pytest.approx(1.0)
     # an sd that could not be estimated leaves its dof out; an effect of another kind has no weights
     assert set(stability_weights(lay, SimpleNamespace(**{**vars(fr), "sd": np.array([0.1, np.nan])}), dims)) == {
         "qvel:hinge"}
-    assert stability_weights(lay, SimpleNamespace(**{**vars(fr), "name": "body_mass", "idx": np.array([0])}),
-                             dims) == {}
+    assert stability_weights(lay, SimpleNamespace(**{**vars(fr), "name": "body_mass", "effects": ("body_mass",),
+                                                     "idx": np.array([0])}), dims) == {}
+    # a pair splits by its per-dof member's dofs; the body mass (z = 20) has no speed channel
+    theta_p = theta.copy()
+    theta_p[0] = 2.0
+    pair = SimpleNamespace(name="body_mass+joint_viscous_damping", effects=("body_mass", "joint_viscous_damping"),
+                           idx=np.array([0, 3, 4]), theta=theta_p, sd=np.array([0.1, 0.1, 0.3]))
+    assert stability_weights(lay, pair, dims) == pytest.approx(w)
+    assert stability_weights(lay, SimpleNamespace(**{**vars(pair), "effects": ("body_mass", "com_offset")}), dims) == {}
     # windows where the hinge swings fast and the slider crawls, and the other way round
     rng = np.random.default_rng(0)
     n, T = 6, 10

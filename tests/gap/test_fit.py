@@ -217,6 +217,36 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     assert not drifts(st, DiagnoseConfig(stability_alpha=0.0))  # the switch
 
 
+@pytest.mark.parametrize("law,drift", [("viscous", False), ("quadratic", True)])
+def test_regime_stability_of_a_pair(tmp_path, law, drift):
+    """A named pair gets the same check: viscous damping + actuator bias fitted to data with both
+    is the same on slow and fast windows; fitted to quadratic drag + that bias it drifts, and the
+    split follows the damped dof (the bias has no speed channel)."""
+    from ddc.gap import plant as P
+    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts, prior_box, stability_weights
+
+    drag = ({"name": "joint_viscous_damping", "joint": "hinge", "damping": 0.3} if law == "viscous"
+            else {"name": "quadratic_drag", "joint": "hinge", "coef": 0.15})
+    m = mujoco.MjModel.from_xml_path(PEND)
+    T = int(DUR / DT)
+    pl = P.Plant(PEND, [drag, {"name": "actuator_bias", "actuator": "motor", "bias": 0.2}],
+                 P.PlantConfig(qpos_noise=NOISE_Q, qvel_noise=NOISE_V, encoder_counts=0))
+    lg = pl.run(T, [0.0], [0.0], u_ff=excitation(T, DT, 1, 1.5, seed=11)).log
+    p = save_npz(tmp_path / "l.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    ds, lay, plant, w, scales = _prepare(m, p)
+    effs = ("joint_viscous_damping", "actuator_bias")
+    idx = np.concatenate([_free_idx(lay, e) for e in effs])
+    x0n = (ds.out_qpos, ds.noise[:1], ds.out_qvel, ds.noise[1:])
+    fr = fit_candidate(plant, lay, "+".join(effs), effs, idx, w, ds.sig, FitConfig(gradient="fd"), x0_noise=x0n)
+    assert fr.theta[_free_idx(lay, "actuator_bias")][0] == pytest.approx(0.2, abs=0.05)
+    assert stability_weights(lay, fr, ds.dims) == {"qvel:hinge": 1.0}
+    st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
+    assert st["names"] == [lay.names[i] for i in idx] and st["split_weights"] == {"qvel:hinge": 1.0}
+    assert drifts(st, DiagnoseConfig(), prior_box(lay)) == drift, st
+    if drift:
+        assert st["fast"][0] > st["slow"][0]
+
+
 def test_discretization_error_is_the_models_own_and_shrinks_with_the_step(tmp_path):
     from ddc.gap.simulate import discretization_error
 
