@@ -1097,13 +1097,15 @@ def load_case(case_dir) -> dict:
 def default_diagnose(case: Mapping, out_dir: Path, options: Mapping, *, html: bool = False):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
     ``diagnosis.json`` and ``heldout_errors.npz`` next to the case (with ``html``, also the PNGs and
-    ``report.html``). ``options``: ``DiagnoseConfig`` fields."""
+    ``report.html``). ``options``: ``DiagnoseConfig`` fields. Finished fits are kept in
+    ``out_dir/fits_checkpoint.npz`` as they end, so a case interrupted mid-diagnosis resumes there."""
     from ddc import gap
+    from ddc.gap.checkpoint import CHECKPOINT_NAME
 
     cfg = gap.DiagnoseConfig(**{"progress": False, **dict(options)})
     model = resolve_asset_path(case["model"])
     logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
-    diag = gap.diagnose(model, logs, cfg)
+    diag = gap.diagnose(model, logs, cfg, checkpoint=Path(out_dir) / CHECKPOINT_NAME)
     diag.write(out_dir, html=html)  # diagnosis.json + heldout_errors.npz (re-scoring without refitting)
     return diag.data
 

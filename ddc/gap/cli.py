@@ -20,6 +20,7 @@ __all__ = ["add_subcommands", "run_diagnose", "main"]
 
 
 def _add_diagnose(sub):
+    from ddc.gap.checkpoint import CHECKPOINT_NAME
     from ddc.gap.effects import EFFECT_NAMES
 
     p = sub.add_parser("diagnose", help="diagnose the sim-to-real gap of a model against logs",
@@ -39,6 +40,9 @@ def _add_diagnose(sub):
     p.add_argument("--resample", action="store_true", help="resample jittery time axes onto a uniform grid")
     p.add_argument("--no-html", action="store_true", help="write diagnosis.json only")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--fresh", action="store_true",
+                   help=f"refit everything: ignore DIR/{CHECKPOINT_NAME}, where each finished fit is kept so "
+                        "that an interrupted run started again with the same inputs resumes")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run_diagnose)
     return p
@@ -49,6 +53,7 @@ def run_diagnose(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from ddc.gap.checkpoint import CHECKPOINT_NAME
     from ddc.gap.diagnose import DiagnoseConfig, diagnose
     from ddc.gap.logs import LogError
 
@@ -59,8 +64,11 @@ def run_diagnose(args) -> int:
         kw["gradient"] = args.gradient
     cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
                          mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)
+    ckpt = Path(args.out) / CHECKPOINT_NAME
+    if args.fresh and ckpt.exists():
+        ckpt.unlink()
     try:
-        diag = diagnose(args.model, args.log, cfg)
+        diag = diagnose(args.model, args.log, cfg, checkpoint=ckpt)
     except (LogError, FileNotFoundError, ValueError) as e:
         print(f"ddc gap diagnose: error: {e}", file=sys.stderr)
         return 2

@@ -183,6 +183,7 @@ import numpy as np
 
 from ddc._json import jsonable
 from ddc._paths import git_commit
+from ddc.gap.checkpoint import FitStore, fingerprint
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, _name, actuator_joint, build_layout
 from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues,
@@ -597,7 +598,8 @@ def heldout_power_note(n_heldout: int, alpha: float) -> str | None:
             f"give longer logs or a shorter window_s (>= {need} held-out windows are needed)")
 
 
-def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out=None, **overrides) -> Diagnosis:
+def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out=None, checkpoint=None,
+             **overrides) -> Diagnosis:
     """Diagnose the gap between ``model`` and ``logs`` (see the module docstring).
 
     Args:
@@ -605,6 +607,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
       logs: paths (``.npz``/``.csv``) and/or :class:`ddc.gap.Log` objects.
       config: :class:`DiagnoseConfig` (default: all defaults).
       out: if given, also write the report there (``Diagnosis.write``).
+      checkpoint: path of an ``.npz`` that keeps every finished fit as it ends (:mod:`ddc.gap.checkpoint`);
+        a diagnosis interrupted and started again with the same model, logs and options skips the
+        fits already there and gives the same answer. ``None``: no checkpoint.
       **overrides: :class:`DiagnoseConfig` fields replacing those of ``config``.
 
     Returns:
@@ -635,6 +640,12 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         logs = [logs]
     L = [lg if isinstance(lg, Log) else load_log(lg, m, cfg.mapping, resample=cfg.resample) for lg in logs]
     notes = []
+    # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may
+    versions = {k: v for k, v in _versions().items() if k not in ("platform", "ddc_commit")}
+    store = FitStore(checkpoint, fingerprint(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
+                                                                if k not in ("progress", "fit_workers")}, versions))
+    if store.note:
+        notes.append(store.note)
     ds = build_dataset(m, L, window_s=cfg.window_s, blocks_per_log=cfg.blocks_per_log)
     measured = sorted({j for lg in L for j in lg.joints})
     one = {"tau": np.ones(m.nv), "vel": np.ones(m.nv), "Mdiag": np.ones(m.nv), "fmax": np.ones(m.nu), "dt": ds.dt,
@@ -728,11 +739,14 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     def fit_one(eff):
         if eff == "external_disturbance":
-            return _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg)
-        idx = _free_idx(lay, eff)
-        fr = fit_candidate(plant, lay, eff, (eff,), idx, w_tr, ds.sig, fcfg,
-                           starts=initial_points(lay, eff, idx, scales), x0_noise=x0n, seed=cfg.seed)
-        return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
+            return store.memo(eff, lambda: _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg))
+
+        def run():
+            idx = _free_idx(lay, eff)
+            fr = fit_candidate(plant, lay, eff, (eff,), idx, w_tr, ds.sig, fcfg,
+                               starts=initial_points(lay, eff, idx, scales), x0_noise=x0n, seed=cfg.seed)
+            return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
+        return store.memo(eff, run)
 
     applicable = [e for e in todo if lay.applicable[e][0]]
     workers = _fit_threads(cfg.fit_workers)
@@ -777,9 +791,12 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
             base[fits[a["effect"]].idx] = fits[a["effect"]].theta[fits[a["effect"]].idx]
             base[fits[b["effect"]].idx] = fits[b["effect"]].theta[fits[b["effect"]].idx]
             s0 = np.clip((base[idx] - lay.lo[idx]) / np.maximum(lay.hi[idx] - lay.lo[idx], 1e-300), 0, 1)
-            fr = fit_candidate(plant, lay, name, (a["effect"], b["effect"]), idx, w_tr, ds.sig, fcfg,
-                               theta_base=base, starts=[s0], x0_noise=x0n, seed=cfg.seed)
-            e_after, err2_after = window_errors(plant, fr.theta, w_ho, ds.sig)
+
+            def run():
+                fr = fit_candidate(plant, lay, name, (a["effect"], b["effect"]), idx, w_tr, ds.sig, fcfg,
+                                   theta_base=base, starts=[s0], x0_noise=x0n, seed=cfg.seed)
+                return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig))
+            fr, e_after, err2_after = store.memo(name, run)
             r = _entry(fr, lay, e0, e_after, err2_after, err2_0, w_ho.mask, ds, rng, {})
             r["_e"], r["_err2"] = e_after, err2_after
             better = a if a["shrink"] >= b["shrink"] else b
@@ -815,10 +832,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     b0 = dec["best"]
     if (cfg.stability_alpha > 0 and b0 is not None and ("+" not in b0["effect"] or cfg.stability_pairs)
             and b0["effect"] != "external_disturbance"):
-        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers)
+        b0["stability"] = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers,
+                                            store=store)
         if cfg.stability_position:
             st = _regime_stability(plant, lay, fits[b0["effect"]], w_tr, ds, fcfg, x0n, cfg.seed, workers,
-                                   split="position")
+                                   split="position", store=store)
             if st is not None:
                 b0["stability_position"] = st
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
@@ -866,6 +884,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
               "train_windows": int(len(tr)), "fit_windows": int(len(tr_fit)), "heldout_windows": int(len(ho))}
     all_notes = [n for lg in L for n in (f"log {lg.name!r}: {x}" for x in lg.notes)] + notes
     timing["total_s"] = time.time() - t_start
+    timing["fits_resumed"] = store.resumed
     verdict = dec["verdict"]
     data = {
         "best_effect": best_effect,
@@ -1534,12 +1553,13 @@ def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:
 
 
 def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers: int = 1,
-                      split: str = "speed") -> dict | None:
+                      split: str = "speed", store=None) -> dict | None:
     """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w`` (the
     two refits in ``workers`` threads: the full fit has compiled what they call).
     ``split="position"``: on the windows of lower and of higher position of the joints that carry
     it (:func:`position_weights`, :func:`window_positions`; the record's ``slow``/``fast`` are then
-    the low and the high half); None when the effect has no such joint.
+    the low and the high half); None when the effect has no such joint. ``store``: a
+    :class:`~ddc.gap.checkpoint.FitStore` that keeps the two refits.
 
     Speed of a window: :func:`window_speeds` with :func:`stability_weights` (the speed of the dofs
     that carry a per-dof effect; else all measured velocities normalized by their scales).
@@ -1562,9 +1582,13 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers
     out = {"split": split, "split_weights": wts, "names": [lay.names[i] for i in idx],
            "n_windows": [int(half), int(w.n - half)], f"{split}_median": float(np.median(stat))}
     subs = (order[:half], order[half:])
-    refit = _map_threads(lambda k: fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(subs[k])), ds.sig,
-                                                 fcfg, starts=[fr.s], x0_noise=x0n, seed=seed),
-                         [0, 1], workers, first_alone=False)
+
+    def half_fit(k):
+        def run():
+            return fit_candidate(plant, lay, fr.name, fr.effects, idx, w.take(np.sort(subs[k])), ds.sig,
+                                 fcfg, starts=[fr.s], x0_noise=x0n, seed=seed)
+        return run() if store is None else store.memo(f"stability/{split}/{fr.name}/{k}", run)
+    refit = _map_threads(half_fit, [0, 1], workers, first_alone=False)
     th = [refit[k].theta[idx] - lay.neutral[idx] for k in (0, 1)]
     sd = [np.nan_to_num(np.asarray(refit[k].sd, float), nan=np.inf) for k in (0, 1)]
     diff = np.abs(th[0] - th[1])

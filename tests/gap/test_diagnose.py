@@ -1,5 +1,6 @@
 """End to end: "none" on gap-free data, the right effect in the library, "unexplained" outside it, a push,
 and the ``ddc gap diagnose`` command writing diagnosis.json + report.html."""
+import importlib
 import json
 
 import mujoco
@@ -8,6 +9,7 @@ import pytest
 
 from ddc._paths import asset
 from ddc.gap import DiagnoseConfig, diagnose
+from ddc.gap.checkpoint import FitStore
 from ddc.gap.logs import save_csv, save_npz
 from ddc.gap.synth import excitation, simulate_log
 
@@ -78,6 +80,51 @@ def test_answer_does_not_depend_on_the_fit_thread_count(tmp_path):
     assert [{k: r.get(k) for k in keys} for r in one.ranking] == [{k: r.get(k) for k in keys} for r in three.ranking]
     with pytest.raises(ValueError, match="fit_workers"):
         DiagnoseConfig(fit_workers=-1)
+
+
+def _strip(o):
+    """The diagnosis without what legitimately differs between runs: wall times and the notes."""
+    if isinstance(o, dict):
+        return {k: _strip(v) for k, v in o.items() if k not in ("time_s", "timing", "notes")}
+    if isinstance(o, list):
+        return [_strip(v) for v in o]
+    return o
+
+
+def test_interrupted_diagnosis_resumes_to_the_same_answer(tmp_path, monkeypatch):
+    log = _log(tmp_path, "vd", dur=8.0, seed=4, fields={"dof_damping": [0.02 + 0.3]})
+    kw = dict(effects=("joint_viscous_damping", "armature", "actuator_gain"), blackbox=False, numerics_refine=0,
+              fit_workers=1)
+    ref = diagnose(PEND, [log], _cfg(**kw))
+    assert ref.best_effect == "joint_viscous_damping" and "stability" in ref.ranking[0]
+
+    D = importlib.import_module("ddc.gap.diagnose")  # the module; ddc.gap.diagnose is also the function
+    real = D.fit_candidate
+    calls = []
+
+    def fit_then_stop(*a, **k):  # the second fit is interrupted (Ctrl-C)
+        calls.append(a[2])
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    ck = tmp_path / "out" / "fits_checkpoint.npz"
+    monkeypatch.setattr(D, "fit_candidate", fit_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
+    assert FitStore(ck, "any").items == {}  # a file with the first fit, whose fingerprint is not "any"
+
+    calls.clear()
+    monkeypatch.setattr(D, "fit_candidate", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    res = diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
+    assert res.data["timing"]["fits_resumed"] == 1 and any("resumed from checkpoint" in n for n in res.data["notes"])
+    assert calls[0] == "armature"  # the finished first fit (viscous damping) was read back, not refitted
+    assert _strip(res.data) == _strip(ref.data)
+    # everything is now stored: a rerun refits nothing and still gives the answer
+    calls.clear()
+    again = diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
+    assert calls == [] and _strip(again.data) == _strip(ref.data)
+    assert again.data["timing"]["fits_resumed"] == 3 + 2 + 2  # three singles, two halves per stability split
 
 
 def test_map_threads_returns_every_item_and_raises_a_fits_error():
@@ -251,6 +298,14 @@ def test_cli_writes_json_and_html(tmp_path):
     num = data["where"]["numerics"]
     assert num["refine"] == 4 and list(num["per_dim"]) == list(z["dims"])
     np.testing.assert_allclose(list(num["per_dim"].values()), z["numerics_dims"], rtol=1e-12)
+    # the command keeps its fits in DIR: run again it resumes them all; --fresh refits
+    argv = ["diagnose", "--model", PEND, "--log", str(a), "--log", str(b), "--effects", "joint_viscous_damping",
+            "armature", "--out", str(out), "--no-blackbox", "--quiet", "--gradient", "fd", "--no-html"]
+    assert main(argv) == 0
+    again = json.loads((out / "diagnosis.json").read_text())
+    assert again["timing"]["fits_resumed"] >= 2 and again["ranking"][0]["params"] == data["ranking"][0]["params"]
+    assert main(argv + ["--fresh"]) == 0
+    assert json.loads((out / "diagnosis.json").read_text())["timing"]["fits_resumed"] == 0
     assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
     assert data["decision"]["rules"]["focused"] == "off"  # off by default
     # and the decision itself is re-derived from those files without refitting

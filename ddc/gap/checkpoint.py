@@ -1,0 +1,141 @@
+"""Resumable fits of one diagnosis: finished candidate fits in an ``.npz`` (no pickle).
+
+A diagnosis against the full library is minutes of fitting on a small CPU (about ten on the RC car,
+twenty-five on the quadruped). :class:`FitStore` keeps each finished fit (a single effect, a pair, a
+regime-stability half) in one ``.npz`` written with :func:`ddc.nn.save` (atomically: temp file and
+rename) as soon as the fit ends, so an interrupted diagnosis started again with the same inputs
+recomputes only what had not finished.
+
+The file is keyed by a fingerprint of everything the fits depend on: the model's compiled numbers
+(``_model_key``), every log's arrays and names, the :class:`~ddc.gap.DiagnoseConfig` fields except
+``progress`` and ``fit_workers`` (the answer does not depend on the thread count), the versions of
+Python, NumPy, JAX and MuJoCo and the JAX backend, and the source of the ``ddc`` package (not the
+host's name or the git commit, so a run may resume on another machine of the same software). A checkpoint with another fingerprint is never read:
+the diagnosis starts afresh, says so in its notes, and overwrites the file.
+
+Every fit is deterministic given these inputs (fixed starts, fixed seeds), and everything that draws
+from the diagnosis' shared random generator (the bootstrap intervals of the ranking) runs after the
+fits, from the stored numbers. So a resumed diagnosis gives the same ``diagnosis.json`` as an
+uninterrupted one, timings apart (``tests/gap/test_checkpoint.py``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CHECKPOINT_NAME", "FitStore", "fingerprint"]
+
+CHECKPOINT_NAME = "fits_checkpoint.npz"  # its name in a diagnosis' output folder (CLI, benchmark)
+
+_FIT_TAG = "__FitResult__"
+
+
+def _source_digest() -> str:
+    """sha1 of the ``ddc`` package's Python source (a changed fit must not be resumed from old numbers)."""
+    import ddc
+
+    h = hashlib.sha1()
+    root = Path(ddc.__file__).parent
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def fingerprint(model_key: str, logs, config: dict, versions: dict) -> str:
+    """sha256 over the inputs of the fits: ``model_key``, each :class:`~ddc.gap.Log`'s arrays and
+    names, ``config`` (JSON, keys sorted; pass it without the fields that do not change the answer),
+    ``versions`` and the ddc source."""
+    h = hashlib.sha256()
+    h.update(model_key.encode())
+    for lg in logs:
+        for a in (lg.time, lg.qpos, lg.qvel, lg.ctrl):
+            a = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(str(a.shape).encode())
+            h.update(a.tobytes())
+        h.update(repr((lg.joints, lg.qpos_cols, lg.qvel_cols, lg.actuators, tuple(lg.qvel_estimated))).encode())
+    h.update(json.dumps(config, sort_keys=True, default=str).encode())
+    h.update(json.dumps(versions, sort_keys=True, default=str).encode())
+    h.update(_source_digest().encode())
+    return h.hexdigest()
+
+
+def _pack(v):
+    """``v`` (FitResult, arrays, containers, scalars) as a tree :func:`ddc.nn.save` writes."""
+    from ddc.gap.fit import FitResult
+
+    if isinstance(v, FitResult):
+        return {_FIT_TAG: {f.name: _pack(getattr(v, f.name)) for f in dataclasses.fields(v)}}
+    if isinstance(v, dict):
+        return {k: _pack(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return type(v)(_pack(x) for x in v)
+    if isinstance(v, np.generic):
+        return v.item()  # NumPy scalars come back as Python ones, as the fit returned them
+    return v
+
+
+def _unpack(v):
+    from ddc.gap.fit import FitResult
+
+    if isinstance(v, dict):
+        if set(v) == {_FIT_TAG}:
+            d = {k: _unpack(x) for k, x in v[_FIT_TAG].items()}
+            d["effects"] = tuple(d["effects"])
+            return FitResult(**d)
+        return {k: _unpack(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return type(v)(_unpack(x) for x in v)
+    return v
+
+
+class FitStore:
+    """Memo of finished fits, kept in ``path`` (``None``: in memory only, nothing is read or written).
+
+    ``memo(key, fn)`` returns the stored value of ``key`` or computes ``fn()``, stores it and rewrites
+    the file. Thread-safe: the candidate fits run in threads. ``resumed`` counts the values read
+    back; ``note`` says what was done with an existing file (or is None).
+    """
+
+    def __init__(self, path, fingerprint: str):
+        self.path = None if path is None else Path(path)
+        self.fingerprint = fingerprint
+        self.items: dict = {}
+        self.resumed = 0
+        self.note = None
+        self._lock = threading.Lock()
+        if self.path is None or not self.path.exists():
+            return
+        from ddc import nn
+
+        try:
+            meta = nn.load_metadata(self.path) or {}
+            if meta.get("fingerprint") == fingerprint:
+                self.items = dict(nn.load(self.path))
+                self.note = (f"resumed from checkpoint {self.path} ({len(self.items)} finished fit(s) of an "
+                             f"interrupted run with the same inputs and options)")
+            else:
+                self.note = (f"checkpoint {self.path} is from another diagnosis (model, logs, options or ddc "
+                             f"version differ): not used; started afresh and overwrote it")
+        except (ValueError, OSError, KeyError) as e:  # truncated by hand, not an npz...: recompute
+            self.note = f"checkpoint {self.path} could not be read ({e}): started afresh and overwrote it"
+
+    def memo(self, key: str, fn):
+        with self._lock:
+            if key in self.items:
+                self.resumed += 1
+                return _unpack(self.items[key])
+        value = fn()
+        with self._lock:
+            self.items[key] = _pack(value)
+            if self.path is not None:
+                from ddc import nn
+
+                nn.save(self.path, self.items, metadata={"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1",
+                                                         "keys": sorted(self.items)})
+        return value

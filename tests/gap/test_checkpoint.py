@@ -1,0 +1,42 @@
+"""The fits checkpoint: fits round-trip through the .npz, and a file of other inputs is never read
+(the end-to-end resume is ``tests/gap/test_diagnose.py::test_interrupted_diagnosis_resumes_to_the_same_answer``)."""
+import numpy as np
+
+from ddc.gap.checkpoint import FitStore
+from ddc.gap.fit import FitResult
+
+
+def _fit_result(**kw):
+    base = dict(name="armature", effects=("armature",), idx=np.array([3, 4]), theta=np.array([0.1, 0.2, 0.3, 0.4, 0.5]),
+                s=np.array([0.25, 0.75]), cost_start=np.float64(2.5), cost=1.25, n_iter=7, status="converged",
+                sd=np.array([0.01, np.inf]), ci_lo=np.array([0.3, -np.inf]), ci_hi=np.array([0.5, np.inf]), cond=1e3,
+                warnings=["weakly identifiable"], fd_columns=1, time_s=3.5, n_windows=12,
+                simex={"lambda": [0.5, 1.0], "slope": np.array([0.1])}, inert=None)
+    return FitResult(**(base | kw))
+
+
+def test_store_round_trips_fits_and_refuses_another_fingerprint(tmp_path):
+    p = tmp_path / "ck.npz"
+    fr = _fit_result()
+    value = (fr, np.arange(3.0), np.ones((3, 2, 1)), {"p_value": np.float64(0.01), "events": [{"log": "a"}]})
+    calls = []
+    s1 = FitStore(p, "fp-A")
+    assert s1.note is None
+    assert s1.memo("armature", lambda: calls.append(1) or value) is value
+    s2 = FitStore(p, "fp-A")
+    got = s2.memo("armature", lambda: calls.append(1) or value)
+    assert calls == [1] and s2.resumed == 1 and "resumed" in s2.note
+    g, e, err2, extra = got
+    assert isinstance(g, FitResult) and g.effects == ("armature",) and g.inert is None
+    for f in ("idx", "theta", "s", "sd", "ci_lo", "ci_hi"):
+        np.testing.assert_array_equal(getattr(g, f), getattr(fr, f))
+    assert (g.cost_start, g.cost, g.n_iter, g.status, g.warnings) == (2.5, 1.25, 7, "converged", ["weakly identifiable"])
+    assert isinstance(g.cost_start, float) and g.simex["lambda"] == [0.5, 1.0]
+    np.testing.assert_array_equal(err2, value[2])
+    assert extra == {"p_value": 0.01, "events": [{"log": "a"}]}
+    s3 = FitStore(p, "fp-B")  # other inputs: the file is not read, and is overwritten on the next fit
+    assert s3.items == {} and "another diagnosis" in s3.note
+    s3.memo("armature", lambda: calls.append(1) or value)
+    assert calls == [1, 1] and FitStore(p, "fp-A").items == {}
+    p.write_bytes(b"not an npz")
+    assert "could not be read" in FitStore(p, "fp-A").note
