@@ -89,8 +89,10 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   ``"unexplained"`` (``stability_decides``; else a caution). ``stability_alpha = 0`` turns the
   check off. Not applied to ``external_disturbance``. A pair is refitted from its joint fit, and
   its whitened norm runs over both members' parameters: two true effects fit the same on both
-  halves, while a pair that stands in for a law the library lacks need not (before, a pair
-  passed unchecked: pendulum-25-010, a joint spring, was named COM offset + body mass).
+  halves, while a pair that stands in for a law the library lacks need not. (Pairs used to pass
+  unchecked. The check does not catch pendulum-25-010 either, a joint spring named COM offset +
+  body mass: a spring fits body effects alike at every speed, and body effects have no position
+  split. On the 14 stored pair answers of seeds 21–27 no answer changed.)
   With ``stability_position`` an effect on joints or actuators (:data:`POSITION_SPLIT_EFFECTS`)
   is also refitted on the windows of lower and of higher mean position of the joints that carry
   it (weighted as for the speed split; :func:`window_positions`), under the same rule. A
