@@ -206,6 +206,10 @@ class DiagnoseConfig:
     heldout_fraction, blocks_per_log: time-block split.
     max_fit_windows: training windows used per fit (evenly subsampled; held-out uses all).
     max_iter, gradient: Levenberg–Marquardt iterations and Jacobian mode ("jacfwd" | "fd").
+    refine_starts: descend from this many of a candidate's starts (those of lowest initial cost;
+      ``initial_points`` gives backlash, saturation and a few others several) and keep the lowest
+      final cost. 1 (default) descends from the best start alone. A trial of 3 on the arm's
+      backlash cases is in ``benchmarks/results/gap_refine_starts_trial/``.
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
@@ -306,6 +310,7 @@ class DiagnoseConfig:
     resample: bool = False
     progress: bool = True
     fit_workers: int = 0
+    refine_starts: int = 1
     seed: int = 0
 
     def __post_init__(self):
@@ -314,6 +319,8 @@ class DiagnoseConfig:
             raise ValueError(f"config.effects has unknown effect(s) {bad}; known: {list(EFFECT_NAMES)}")
         if self.gradient not in ("jacfwd", "fd"):
             raise ValueError(f"config.gradient={self.gradient!r}; expected 'jacfwd' or 'fd'")
+        if not (isinstance(self.refine_starts, int) and self.refine_starts >= 1):
+            raise ValueError(f"config.refine_starts={self.refine_starts!r} must be an int >= 1")
         if not (isinstance(self.fit_workers, int) and self.fit_workers >= 0):
             raise ValueError(f"config.fit_workers={self.fit_workers!r} must be an int >= 0 (0: one per core)")
         if not 0.05 <= self.heldout_fraction <= 0.7:
@@ -732,7 +739,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                      f"{over.max():.3g}x): part of the gap there is numerical; a smaller timestep removes it")
 
     # ---- fit candidates
-    fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient)
+    fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient, refine_starts=cfg.refine_starts)
     x0n = (ds.out_qpos, ds.noise[:nq_out], ds.out_qvel, ds.noise[nq_out:]) if cfg.simex else None
     results: dict[str, dict] = {}
     fits: dict[str, FitResult] = {}

@@ -82,6 +82,7 @@ class FitConfig:
     fd_step_smooth: float = 1e-4  # difference step for smooth columns in gradient="fd"
     rtol: float = 1e-5  # stop when the relative cost decrease is below this
     max_windows: int = 96  # training windows used by the fit (evenly subsampled)
+    refine_starts: int = 1  # descend from this many of the starts (lowest initial cost first); keep the best
 
 
 @dataclass
@@ -296,12 +297,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         starts = [np.clip((base[idx] - layout.lo[idx]) / np.maximum(width, 1e-300), 0, 1)]
     costs = [cost_of(s0) for s0 in starts]
     c0 = costs[0]
-    s = np.array(starts[int(np.argmin(costs))], float)
-    cost = float(min(costs))
-    lam = 1e-3
     fd_cols_total = 0
-    it = 0
-    status = "max_iter"
     a_vec = base.copy()
     a_vec[idx] = layout.lo[idx]
     Cmat = np.zeros((layout.P, p))
@@ -351,37 +347,43 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
             memo["s"] = np.array(s, float)
         return memo["r"], memo["J"]
 
-    if p == 0:
-        status = "no_parameters"
-    for it in range(1, cfg.max_iter + 1):
+    def descend(s, cost):
+        """Levenberg–Marquardt from ``s`` (cost ``cost``) -> ``(s, cost, iterations, status)``."""
+        lam, it, status = 1e-3, 0, "max_iter"
         if p == 0:
-            break
-        r, J = jacobian_at(s)
-        g = J.T @ r
-        A = J.T @ J
-        dA = np.diag(A).copy()
-        dA = np.where(dA > 0, dA, max(float(dA.max()), 1.0) * 1e-9)
-        accepted = False
-        for _ in range(8):
-            try:
-                step = -np.linalg.solve(A + lam * np.diag(dA), g)
-            except np.linalg.LinAlgError:
-                step = -np.linalg.lstsq(A + lam * np.diag(dA), g, rcond=None)[0]
-            s_new = np.clip(s + step, 0.0, 1.0)
-            c_new = cost_of(s_new)
-            if c_new < cost:
-                accepted = True
-                break
-            lam *= 8.0
-        if not accepted:
-            status = "converged"
-            break
-        dec = (cost - c_new) / max(cost, 1e-300)
-        s, cost = s_new, c_new
-        lam = max(lam / 4.0, 1e-9)
-        if dec < cfg.rtol:
-            status = "converged"
-            break
+            return s, cost, 1, "no_parameters"
+        for it in range(1, cfg.max_iter + 1):
+            r, J = jacobian_at(s)
+            g = J.T @ r
+            A = J.T @ J
+            dA = np.diag(A).copy()
+            dA = np.where(dA > 0, dA, max(float(dA.max()), 1.0) * 1e-9)
+            accepted = False
+            for _ in range(8):
+                try:
+                    step = -np.linalg.solve(A + lam * np.diag(dA), g)
+                except np.linalg.LinAlgError:
+                    step = -np.linalg.lstsq(A + lam * np.diag(dA), g, rcond=None)[0]
+                s_new = np.clip(s + step, 0.0, 1.0)
+                c_new = cost_of(s_new)
+                if c_new < cost:
+                    accepted = True
+                    break
+                lam *= 8.0
+            if not accepted:
+                return s, cost, it, "converged"
+            dec = (cost - c_new) / max(cost, 1e-300)
+            s, cost = s_new, c_new
+            lam = max(lam / 4.0, 1e-9)
+            if dec < cfg.rtol:
+                return s, cost, it, "converged"
+        return s, cost, it, status
+
+    # a nonsmooth cost (backlash impacts) can hold the descent near the start of lowest cost while
+    # another start descends lower (arm-29-016): with refine_starts > 1 several starts are descended
+    order = np.argsort(costs, kind="stable")[:max(1, int(cfg.refine_starts))]
+    runs = [descend(np.array(starts[k], float), float(costs[k])) for k in order]
+    s, cost, it, status = min(runs, key=lambda run: run[1])  # the first of equal costs: the lowest start
     # errors-in-variables correction (SIMEX, one Gauss-Newton step per draw; see module docstring)
     simex = None
     if x0_noise is not None and p and simex_draws > 0:

@@ -352,3 +352,30 @@ def test_a_parameter_without_effect_is_marked_inert():
     np.testing.assert_array_equal(fr.inert, [False, False, True])
     assert any("th2 has no effect" in m for m in fr.warnings) and np.isinf(fr.sd[2])
     assert np.all(np.isfinite(fr.sd[:2]))
+
+
+def test_refine_starts_keeps_the_lowest_of_the_descents(tmp_path):
+    """refine_starts = k descends from the k starts of lowest initial cost and keeps the lowest
+    final cost: with one iteration per descent (so the starts end apart) the result is the best of
+    the single-start fits, and never worse than descending from the best start alone."""
+    m, ds, lay, plant, w, scales = _setup(tmp_path, {"dof_damping": [0.02 + 0.3]})
+    idx = _free_idx(lay, "joint_viscous_damping")
+    starts = [np.array([0.0]), np.array([0.02]), np.array([0.9])]
+    one = FitConfig(gradient="fd", max_iter=1)
+
+    def fit(sts, k):
+        return fit_candidate(plant, lay, "joint_viscous_damping", ("joint_viscous_damping",), idx, w, ds.sig,
+                             FitConfig(gradient="fd", max_iter=1, refine_starts=k), starts=sts)
+    singles = [fit_candidate(plant, lay, "joint_viscous_damping", ("joint_viscous_damping",), idx, w, ds.sig, one,
+                             starts=[s0]) for s0 in starts]
+    best_start = fit(starts, 1)
+    all3 = fit(starts, 3)
+    assert len({round(f.cost, 12) for f in singles}) == 3  # the descents really end apart
+    assert all3.cost == min(f.cost for f in singles) <= best_start.cost
+    first = int(np.argmin([f.cost_start for f in singles]))
+    assert best_start.cost == singles[first].cost  # refine_starts=1: the lowest start's descent alone
+    # here the start of lowest initial cost (0.9 of the box) is not the one that descends lowest
+    assert first == 2 and all3.cost < best_start.cost
+    with pytest.raises(ValueError, match="refine_starts"):
+        from ddc.gap.diagnose import DiagnoseConfig
+        DiagnoseConfig(refine_starts=0)
