@@ -10,13 +10,15 @@ The file is keyed by a fingerprint of everything the fits depend on: the model's
 (``_model_key``), every log's arrays and names, the :class:`~ddc.gap.DiagnoseConfig` fields except
 ``progress`` and ``fit_workers`` (the answer does not depend on the thread count), the versions of
 Python, NumPy, JAX and MuJoCo and the JAX backend, and the source of the ``ddc`` package (not the
-host's name or the git commit, so a run may resume on another machine of the same software). A checkpoint with another fingerprint is never read:
-the diagnosis starts afresh, says so in its notes, and overwrites the file.
+host's name or the git commit, so a run may resume on another machine of the same software). A
+checkpoint with another fingerprint is never read: the diagnosis starts afresh, says so in its
+notes, and overwrites the file.
 
 Every fit is deterministic given these inputs (fixed starts, fixed seeds), and everything that draws
 from the diagnosis' shared random generator (the bootstrap intervals of the ranking) runs after the
 fits, from the stored numbers. So a resumed diagnosis gives the same ``diagnosis.json`` as an
-uninterrupted one, timings apart (``tests/gap/test_checkpoint.py``).
+uninterrupted one, timings apart
+(``tests/gap/test_diagnose.py::test_interrupted_diagnosis_resumes_to_the_same_answer``).
 """
 from __future__ import annotations
 
@@ -95,7 +97,7 @@ def _unpack(v):
 
 
 class FitStore:
-    """Memo of finished fits, kept in ``path`` (``None``: in memory only, nothing is read or written).
+    """Memo of finished fits, kept in ``path`` (``None``: no memo; ``memo`` just calls ``fn``).
 
     ``memo(key, fn)`` returns the stored value of ``key`` or computes ``fn()``, stores it and rewrites
     the file. Thread-safe: the candidate fits run in threads. ``resumed`` counts the values read
@@ -126,16 +128,17 @@ class FitStore:
             self.note = f"checkpoint {self.path} could not be read ({e}): started afresh and overwrote it"
 
     def memo(self, key: str, fn):
+        if self.path is None:
+            return fn()
         with self._lock:
             if key in self.items:
                 self.resumed += 1
                 return _unpack(self.items[key])
         value = fn()
         with self._lock:
-            self.items[key] = _pack(value)
-            if self.path is not None:
-                from ddc import nn
+            from ddc import nn
 
-                nn.save(self.path, self.items, metadata={"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1",
-                                                         "keys": sorted(self.items)})
+            self.items[key] = _pack(value)
+            nn.save(self.path, self.items, metadata={"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1",
+                                                     "keys": sorted(self.items)})
         return value

@@ -649,10 +649,13 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         logs = [logs]
     L = [lg if isinstance(lg, Log) else load_log(lg, m, cfg.mapping, resample=cfg.resample) for lg in logs]
     notes = []
-    # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may
-    versions = {k: v for k, v in _versions().items() if k not in ("platform", "ddc_commit")}
-    store = FitStore(checkpoint, fingerprint(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
-                                                                if k not in ("progress", "fit_workers")}, versions))
+    fp = ""
+    if checkpoint is not None:  # hashing the logs and the ddc source is only needed to match a file
+        # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may
+        versions = {k: v for k, v in _versions().items() if k not in ("platform", "ddc_commit")}
+        fp = fingerprint(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
+                                            if k not in ("progress", "fit_workers")}, versions)
+    store = FitStore(checkpoint, fp)
     if store.note:
         notes.append(store.note)
     ds = build_dataset(m, L, window_s=cfg.window_s, blocks_per_log=cfg.blocks_per_log)

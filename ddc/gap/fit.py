@@ -349,7 +349,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
 
     def descend(s, cost):
         """Levenberg–Marquardt from ``s`` (cost ``cost``) -> ``(s, cost, iterations, status)``."""
-        lam, it, status = 1e-3, 0, "max_iter"
+        lam, it = 1e-3, 0
         if p == 0:
             return s, cost, 1, "no_parameters"
         for it in range(1, cfg.max_iter + 1):
@@ -377,7 +377,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
             lam = max(lam / 4.0, 1e-9)
             if dec < cfg.rtol:
                 return s, cost, it, "converged"
-        return s, cost, it, status
+        return s, cost, it, "max_iter"
 
     # a nonsmooth cost (backlash impacts) can hold the descent near the start of lowest cost while
     # another start descends lower (arm-29-016): with refine_starts > 1 several starts are descended
