@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import tempfile
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -291,6 +292,23 @@ def _decode(spec: dict, files) -> Any:
     raise ValueError(f"unknown node type {t!r} in saved tree (file written by a newer ddc?)")
 
 
+def _umask() -> int:
+    """The process umask, read without setting it: ``os.umask`` can only be read by setting it,
+    and a file another thread creates in between would get the temporary mask."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return _UMASK_AT_IMPORT
+
+
+_UMASK_AT_IMPORT = os.umask(0o022)
+os.umask(_UMASK_AT_IMPORT)
+
+
 def save(path, params: PyTree, *, metadata: dict | None = None) -> None:
     """Write ``params`` (nested dict/list/tuple/NamedTuple of arrays, ``None``, str, Python scalars)
     to ``path`` as ``.npz`` with no pickle.
@@ -298,7 +316,8 @@ def save(path, params: PyTree, *, metadata: dict | None = None) -> None:
     Each array leaf is stored as ``leaf_<i>``; the tree structure (container types, dict keys in
     insertion order, dtypes) is a JSON string in ``__tree__``. ``metadata`` (JSON-serializable) is
     stored alongside and read back by :func:`load_metadata`. The file is written atomically (temp file
-    + rename), so a crash mid-write never leaves a truncated checkpoint. ``path`` is used verbatim
+    + rename), so a crash mid-write never leaves a truncated checkpoint; it gets the mode of the file it
+    replaces, or of a new file under the process umask. ``path`` is used verbatim
     (no ``.npz`` is appended).
     """
     leaves: list = []
@@ -313,8 +332,13 @@ def save(path, params: PyTree, *, metadata: dict | None = None) -> None:
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
+    # mkstemp creates the file 0600; give it the mode that open() would (or the replaced file's),
+    # so a checkpoint is as readable as the results written beside it
+    mode = stat.S_IMODE(os.stat(path).st_mode) if os.path.exists(path) else 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp_", suffix=".npz")
     try:
+        if hasattr(os, "fchmod"):  # POSIX
+            os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
         os.replace(tmp, path)

@@ -1,4 +1,6 @@
 """ddc.nn: gradients, GRU equations, initialization, pickle-free npz round trips, errors."""
+import os
+import stat
 import zipfile
 
 import jax
@@ -207,6 +209,21 @@ def test_npz_round_trip_optimizer_state_with_like(tmp_path, mlp):
     assert loose["opt"][1]._fields == ("count", "mu", "nu")
     with pytest.raises(ValueError, match="shape"):
         nn.load(path, like={"params": nn.MLP((3, 16, 12, 2)).init(jax.random.PRNGKey(0)), "opt": st})
+
+
+def test_save_gives_the_file_the_umask_mode_or_the_replaced_files(tmp_path):
+    old = os.umask(0o022)  # mkstemp's own 0600 differs from both modes below
+    try:
+        path = tmp_path / "ck.npz"
+        nn.save(path, {"a": np.ones(2)})
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o644
+        os.chmod(path, 0o640)
+        nn.save(path, {"a": np.zeros(2)})
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o640
+        np.testing.assert_array_equal(nn.load(path)["a"], np.zeros(2))
+        assert [p.name for p in tmp_path.iterdir()] == ["ck.npz"]  # no temp file left
+    finally:
+        os.umask(old)
 
 
 def test_save_rejects_unsaveable_leaves_and_load_checks_file(tmp_path):
