@@ -2,7 +2,7 @@
 
     ddc gap diagnose --model M.xml --log a.npz [--log b.csv ...] [--map map.toml] --out DIR
     ddc gap benchmark [--systems ...] --out DIR
-    ddc demo [--out DIR]            the main end-to-end job
+    ddc demo [--out DIR] [--quick] ...   the main end-to-end job (options: ddc demo --help)
     ddc reproduce [--only NAME]     experiment scripts under experiments/
     ddc bench [--only NAME]         benchmark scripts under benchmarks/
 """
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from ddc._cli import add_passthrough, parse_args
 
 
 def _gap(sub):
@@ -34,16 +36,15 @@ def _runner(name):
 def _demo(args):
     from ddc import demo
 
-    return demo.main(["--out", args.out] + (["--quick"] if args.quick else []))
+    return demo.main(args.passthrough_args)
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ddc", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     _gap(sub)
-    d = sub.add_parser("demo", help="the main end-to-end job")
-    d.add_argument("--out", default="results/demo")
-    d.add_argument("--quick", action="store_true")
+    d = sub.add_parser("demo", help="the main end-to-end job", add_help=False)
+    add_passthrough(d, "arguments for ddc.demo (--out DIR, --quick, --effects, --excite-s, --seed, --no-progress)")
     d.set_defaults(func=_demo)
     for name, help_ in (("reproduce", "run experiment scripts"), ("bench", "run benchmark scripts")):
         p = sub.add_parser(name, help=help_)
@@ -53,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse_args(build_parser(), argv)
     rc = args.func(args)
     return int(rc or 0)
 

@@ -6,15 +6,17 @@
 
 :func:`add_subcommands` adds ``diagnose`` and ``benchmark`` to an argparse sub-parser group (the
 ``ddc`` command's ``gap`` group). Each sets ``func``: ``diagnose`` runs :func:`run_diagnose`;
-``benchmark`` imports ``ddc.gap.benchmark`` lazily and calls its ``main(args)`` with the parsed
-namespace, whose ``benchmark_args`` holds every argument after ``benchmark`` unparsed (a list of
-strings), so the benchmark defines its own options.
+``benchmark`` imports ``ddc.gap.benchmark`` lazily and calls its ``main`` with every argument after
+``benchmark``, unparsed (``args.passthrough_args``), so the benchmark defines its own options. Parse
+with ``ddc._cli.parse_args``, which passes leading options through (argparse alone rejects them).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+from ddc._cli import add_passthrough, parse_args
 
 __all__ = ["add_subcommands", "run_diagnose", "main"]
 
@@ -36,6 +38,9 @@ def _add_diagnose(sub):
     p.add_argument("--heldout", type=float, default=0.3, help="held-out fraction of time blocks (default 0.3)")
     p.add_argument("--gradient", choices=("jacfwd", "fd"), default=None,
                    help="Jacobian: MJX forward mode (jacfwd) or finite differences (fd)")
+    p.add_argument("--refine-starts", type=int, default=None, metavar="K",
+                   help="descend from the K best starts of each multi-start candidate (default 3; 1 took "
+                        "1/1.5 of the time on an RC-car log)")
     p.add_argument("--no-blackbox", action="store_true", help="skip the GRU black-box model")
     p.add_argument("--resample", action="store_true", help="resample jittery time axes onto a uniform grid")
     p.add_argument("--no-html", action="store_true", help="write diagnosis.json only")
@@ -62,8 +67,14 @@ def run_diagnose(args) -> int:
         kw["effects"] = tuple(args.effects)
     if args.gradient:
         kw["gradient"] = args.gradient
-    cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
-                         mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)
+    if args.refine_starts is not None:
+        kw["refine_starts"] = args.refine_starts
+    try:  # a bad option value is reported like a bad log, not as a traceback
+        cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
+                             mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)
+    except ValueError as e:
+        print(f"ddc gap diagnose: error: {e}", file=sys.stderr)
+        return 2
     ckpt = Path(args.out) / CHECKPOINT_NAME
     if args.fresh and ckpt.exists():
         ckpt.unlink()
@@ -81,7 +92,7 @@ def run_diagnose(args) -> int:
 def _run_benchmark(args) -> int:
     from ddc.gap import benchmark  # written separately; imported only when asked for
 
-    return int(benchmark.main(list(args.benchmark_args)) or 0)
+    return int(benchmark.main(list(args.passthrough_args)) or 0)
 
 
 def add_subcommands(subparsers) -> None:
@@ -89,7 +100,7 @@ def add_subcommands(subparsers) -> None:
     _add_diagnose(subparsers)
     b = subparsers.add_parser("benchmark", help="withheld-effect benchmark of the diagnosis (ddc.gap.benchmark)",
                               add_help=False)
-    b.add_argument("benchmark_args", nargs=argparse.REMAINDER, help="arguments for ddc.gap.benchmark")
+    add_passthrough(b, "arguments for ddc.gap.benchmark")
     b.set_defaults(func=_run_benchmark)
 
 
@@ -98,7 +109,7 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="gap_command", required=True)
     add_subcommands(sub)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     return int(args.func(args) or 0)
 
 
