@@ -82,7 +82,8 @@ class FitConfig:
     fd_step_smooth: float = 1e-4  # difference step for smooth columns in gradient="fd"
     rtol: float = 1e-5  # stop when the relative cost decrease is below this
     max_windows: int = 96  # training windows used by the fit (evenly subsampled)
-    refine_starts: int = 1  # descend from this many of the starts (lowest initial cost first); keep the best
+    refine_starts: int = 1  # descend from this many of the starts (lowest initial cost first); keep the best;
+    # diagnose() passes DiagnoseConfig.refine_starts (3)
 
 
 @dataclass
@@ -432,7 +433,9 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         rw = r.reshape(N, Wn * ny)
         gw = np.einsum("nkp,nk->np", Jw, rw)
         ev = np.linalg.eigvalsh(A) if p else np.zeros(0)
-        cond = float(ev.max() / max(ev.min(), 1e-300)) if ev.size and ev.max() > 0 else math.inf
+        # Python floats: a singular JᵀJ (eigenvalue <= 0) divides by 1e-300 and gives inf, where a
+        # NumPy scalar would warn "overflow encountered in scalar divide"
+        cond = float(ev.max()) / max(float(ev.min()), 1e-300) if ev.size and ev.max() > 0 else math.inf
         Ainv = np.linalg.pinv(A, rcond=1e-12)
         nw = int(np.sum(w.weight > 0))
         # CR1 small-sample factor N/(N-p) for the window-clustered sandwich

@@ -379,3 +379,14 @@ def test_refine_starts_keeps_the_lowest_of_the_descents(tmp_path):
     with pytest.raises(ValueError, match="refine_starts"):
         from ddc.gap.diagnose import DiagnoseConfig
         DiagnoseConfig(refine_starts=0)
+
+
+def test_a_singular_fit_reports_its_condition_without_a_numpy_warning():
+    import warnings
+
+    plant, lay, w, sig = _linear_problem(0.0, [0.4, -0.2, 0.7])
+    w = w._replace(X=w.X * np.array([1e5, 1e5, 0.0]))  # a large, singular JᵀJ (the demo's arm fit had one)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "overflow encountered in scalar divide" fails the test
+        fr = fit_candidate(plant, lay, "lin", ("lin",), np.arange(lay.P), w, sig, FitConfig(gradient="jacfwd"))
+    assert fr.cond > 1e8 and fr.inert[2] and any("ill-conditioned" in m for m in fr.warnings)
