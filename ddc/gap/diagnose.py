@@ -208,8 +208,11 @@ class DiagnoseConfig:
     max_iter, gradient: Levenberg–Marquardt iterations and Jacobian mode ("jacfwd" | "fd").
     refine_starts: descend from this many of a candidate's starts (those of lowest initial cost;
       ``initial_points`` gives backlash, saturation and a few others several) and keep the lowest
-      final cost. 1 (default) descends from the best start alone. A trial of 3 on the arm's
-      backlash cases is in ``benchmarks/results/gap_refine_starts_trial/``.
+      final cost; 1 descends from the best start alone (the rule before). The default 3 was adopted
+      by the rule of ``benchmarks/results/gap_benchmark_seed30/PROTOCOL.md``, fixed before that seed
+      ran: on it, 3 changed no answer at 1.16x the median wall time per case. The in-sample trial
+      (arm backlash cases, 9/18 right at 1 and 11/18 at 3) is in
+      ``benchmarks/results/gap_refine_starts_trial/``.
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
@@ -310,7 +313,7 @@ class DiagnoseConfig:
     resample: bool = False
     progress: bool = True
     fit_workers: int = 0
-    refine_starts: int = 1
+    refine_starts: int = 3
     seed: int = 0
 
     def __post_init__(self):

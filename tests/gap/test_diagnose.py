@@ -306,6 +306,11 @@ def test_cli_writes_json_and_html(tmp_path):
     assert again["timing"]["fits_resumed"] >= 2 and again["ranking"][0]["params"] == data["ranking"][0]["params"]
     assert main(argv + ["--fresh"]) == 0
     assert json.loads((out / "diagnosis.json").read_text())["timing"]["fits_resumed"] == 0
+    # --refine-starts reaches the config (3 by default); another value is another fingerprint: no resume
+    assert data["config"]["refine_starts"] == 3
+    assert main(argv + ["--refine-starts", "1"]) == 0
+    one = json.loads((out / "diagnosis.json").read_text())
+    assert one["config"]["refine_starts"] == 1 and one["timing"]["fits_resumed"] == 0
     assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
     assert data["decision"]["rules"]["focused"] == "off"  # off by default
     # and the decision itself is re-derived from those files without refitting
@@ -335,6 +340,16 @@ def test_cli_writes_json_and_html(tmp_path):
     warned = redecide(out, stability_alpha=1.0, stability_rel=0.0, stability_decides=False)  # only a caution
     assert warned["best_effect"] == data["best_effect"] and "caution" in warned["decision"]["reason"]
     assert warned["ranking"][0]["stability"]["drift"] and not data["ranking"][0]["stability"]["drift"]
+
+
+def test_cli_reports_bad_option_values(tmp_path, capsys):
+    from ddc.gap.cli import main
+
+    a = _log(tmp_path, "a", dur=2.0, seed=5)
+    rc = main(["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet",
+               "--refine-starts", "0"])
+    assert rc == 2 and "refine_starts=0" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_reports_bad_log(tmp_path, capsys):
