@@ -69,16 +69,12 @@ def run_diagnose(args) -> int:
         kw["gradient"] = args.gradient
     if args.refine_starts is not None:
         kw["refine_starts"] = args.refine_starts
-    try:  # a bad option value is reported like a bad log, not as a traceback
+    try:  # a bad option value (DiagnoseConfig's ValueError) is reported like a bad log
         cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
                              mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)
-    except ValueError as e:
-        print(f"ddc gap diagnose: error: {e}", file=sys.stderr)
-        return 2
-    ckpt = Path(args.out) / CHECKPOINT_NAME
-    if args.fresh and ckpt.exists():
-        ckpt.unlink()
-    try:
+        ckpt = Path(args.out) / CHECKPOINT_NAME
+        if args.fresh and ckpt.exists():
+            ckpt.unlink()
         diag = diagnose(args.model, args.log, cfg, checkpoint=ckpt)
     except (LogError, FileNotFoundError, ValueError) as e:
         print(f"ddc gap diagnose: error: {e}", file=sys.stderr)
