@@ -77,11 +77,22 @@ def one_step(plant, ds, theta) -> list:
     return out
 
 def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
-    """MuJoCo C pass over every logged state: force scales and (with ``onestep``) implied forces.
+    r"""MuJoCo C pass over every logged state: force scales and (with ``onestep``) implied forces.
 
-    Returns ``{"tau_scale" [nv] (RMS of the actuator and bias forces), "tau_peak" [nv] (99th
-    percentile of ``|qfrc_actuator − qfrc_bias|``), "vel_scale" [nv], "Mdiag" [nv], "fmax" [nu], "frms" [nu],
+    Returns ``{"tau_scale" [nv] (RMS of the actuator and bias forces), "tau_peak" [nv] (the force
+    that drives each dof, see below), "vel_scale" [nv], "Mdiag" [nv], "fmax" [nu], "frms" [nu],
     "tau": per log [T-1, nv] or None}``.
+
+    ``tau_peak`` is the larger of the 99th percentiles of :math:`|f_j|` and :math:`|D_j|`, with
+    :math:`f = \tau_{act} - c(q, \dot q)` (``qfrc_actuator − qfrc_bias``) and
+    :math:`D_j = f_j - \sum_{k \ne j} M_{jk}(q)\,\ddot q_k`: what acts on dof ``j`` besides its own
+    inertia, the inertial coupling of the other dofs included. A dry friction above it would hold the
+    dof still, which makes it the Coulomb prior's upper end. On an unactuated joint carried by a driven
+    one (a cart's pole) the coupling is the main term, and :math:`|f_j|` alone (gravity near the
+    hanging position) stopped the box below the frictions drawn (cartpole-24-007, 28-014, 30-014: the
+    box at 0.030–0.064 N·m, the truth at 0.083–0.093). :math:`\ddot q` [T, nv] is the central
+    difference of the logged velocities over ±``k`` samples, ``k·dt ≈ 20 ms``, so that velocity noise
+    does not set the peak; a dof with no other dof coupled to it (``M`` diagonal) keeps ``f``'s peak.
     """
     d = mujoco.MjData(m)
     nv, nu = m.nv, m.nu
@@ -96,9 +107,15 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
     madr = (np.asarray(m.M_rowadr) + np.asarray(m.M_rownnz) - 1) if hasattr(m, "M_rowadr") else None
     res = np.zeros(nv)
     net = []  # |applied − bias| generalized force per sampled state: the peak scale below
+    drive = []  # |D|: net minus the other dofs' inertial coupling (from the log's accelerations)
+    Ma = np.zeros(nv)
+    k = max(1, int(round(0.02 / ds.dt)))
     for li in range(len(ds.logs)):
         Q, V, U = ds.qpos[li], ds.qvel[li], ds.ctrl[li]
         T = Q.shape[0]
+        acc = np.full(V.shape, np.nan)
+        if T > 2 * k:
+            acc[k:T - k] = (V[2 * k:] - V[:T - 2 * k]) / (2 * k * ds.dt)
         tau = np.zeros((T - 1, nv)) if onestep is not None else None
         stride = max(1, (T - 1) // 4000) if onestep is None else 1
         for t in range(0, T - 1, stride):
@@ -108,7 +125,8 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
             mujoco.mj_forward(m, d)
             s_act += d.qfrc_actuator ** 2
             s_bias += d.qfrc_bias ** 2
-            net.append(np.abs(d.qfrc_actuator - d.qfrc_bias))
+            f = d.qfrc_actuator - d.qfrc_bias
+            net.append(np.abs(f))
             if madr is not None:
                 Msp = d.M if hasattr(d, "M") else d.qM
                 if cnt == 0:
@@ -117,11 +135,17 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
                     if not np.allclose(np.diag(full), Msp[madr]):
                         madr = None
                 if madr is not None:
-                    mdiag += Msp[madr]
+                    dM = Msp[madr]
             if madr is None:
                 full = np.zeros((nv, nv))
                 mujoco.mj_fullM(m, d, full)
-                mdiag += np.diag(full)
+                dM = np.diag(full)
+            mdiag += dM
+            if np.all(np.isfinite(acc[t])):
+                mujoco.mj_mulM(m, d, Ma, acc[t])
+                drive.append(np.abs(f - (Ma - dM * acc[t])))
+            else:  # the first and last k samples: no acceleration, no coupling term (same population)
+                drive.append(np.abs(f))
             if nu:
                 af = np.abs(d.actuator_force)
                 fmax = np.maximum(fmax, af)
@@ -137,6 +161,8 @@ def host_pass(m: mujoco.MjModel, ds, onestep=None) -> dict:
     vel = np.sqrt(np.mean(np.concatenate([v ** 2 for v in ds.qvel], 0), 0)) if ds.qvel else np.ones(nv)
     # 99th percentile, not the max: one noisy velocity sample (Coriolis terms) must not set it
     tau_peak = np.percentile(np.stack(net), 99.0, axis=0) if net else np.zeros(nv)
+    if drive:
+        tau_peak = np.maximum(tau_peak, np.percentile(np.stack(drive), 99.0, axis=0))
     return {"tau_scale": np.maximum(tau_scale, 1e-3), "tau_peak": np.maximum(tau_peak, 1e-3),
             "vel_scale": np.maximum(vel, 1e-2),
             "Mdiag": np.maximum(mdiag / cnt, 1e-9), "fmax": fmax, "frms": np.sqrt(f2 / cnt),

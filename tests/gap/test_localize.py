@@ -152,3 +152,55 @@ def test_open_loop_window_event_inside_an_implied_force_event_is_not_duplicated(
     err[20] = 500.0
     ev, note = detect_events(ds, [tau], np.ones(3), window_err=err)
     assert len(ev) == 1 and ev[0]["source"] == "implied_force", note
+
+
+def _net_force_peak(m, ds):
+    """99th percentile of |qfrc_actuator - qfrc_bias| over the logged states (the pre-fix peak)."""
+    d = mujoco.MjData(m)
+    out = []
+    for Q, V, U in zip(ds.qpos, ds.qvel, ds.ctrl):
+        for t in range(Q.shape[0] - 1):
+            d.qpos[:], d.qvel[:], d.ctrl[:] = Q[t], V[t], U[t]
+            mujoco.mj_forward(m, d)
+            out.append(np.abs(d.qfrc_actuator - d.qfrc_bias))
+    return np.percentile(np.stack(out), 99.0, axis=0)
+
+
+def test_coulomb_box_reaches_a_pole_friction_that_the_cart_drives(tmp_path):
+    """The pole of a cart, hanging and shaken by the cart, is driven by the inertial coupling
+    -M[hinge, slider] x'' far more than by gravity: a dry friction the pole still slips through can
+    exceed every |qfrc_actuator - qfrc_bias| on the hinge (cartpole-24-007, 28-014, 30-014, whose
+    fits stopped at that box), but not the force that drives it."""
+    xml = str(asset("cartpole_friction.xml"))
+    m = mujoco.MjModel.from_xml_path(xml)
+    hinge = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hinge")]
+    q0 = m.qpos0.copy()
+    q0[m.jnt_qposadr[1]] = np.pi  # hanging
+    fl = m.dof_frictionloss.copy()
+    fl[hinge] = 0.09
+    T = 1500
+    lg = simulate_log(xml, excitation(T, DT, 1, 4.0, seed=3), DT, qpos0=q0, fields={"dof_frictionloss": fl},
+                      qpos_noise=2e-4, qvel_noise=1e-2, seed=2)
+    assert np.max(np.abs(lg["qvel"][:, hinge])) > 0.3  # the pole slips, it is not held still
+    p = save_npz(tmp_path / "c.npz", lg["time"], lg["qpos"], lg["ctrl"], ["slider", "hinge"], ["force"],
+                 qvel=lg["qvel"])
+    ds = build_dataset(m, [load_log(p, m)], window_s=0.3)
+    host = host_pass(m, ds)
+    old = _net_force_peak(m, ds)
+    assert old[hinge] < 0.09  # the case: the net force alone stops below the friction
+    assert host["tau_peak"][hinge] > 0.09
+    assert np.all(host["tau_peak"] >= old - 1e-12)  # never narrower than the net force's peak
+    scales = {"tau": host["tau_scale"], "tau_peak": host["tau_peak"], "vel": host["vel_scale"],
+              "Mdiag": host["Mdiag"], "fmax": host["fmax"], "dt": DT, "contacts": False, "events": []}
+    lay = build_layout(m, scales, ["slider", "hinge"])
+    i = lay.names.index("joint_coulomb_friction[hinge]")
+    assert lay.lo[i] < 0.09 - m.dof_frictionloss[hinge] < lay.hi[i]  # the truth is inside the box
+
+
+def test_coulomb_box_of_a_single_dof_is_its_net_force_peak(tmp_path):
+    """With one dof there is no coupling: the peak is the net force's, as before."""
+    m = mujoco.MjModel.from_xml_path(PEND)
+    lg = simulate_log(PEND, excitation(800, DT, 1, 1.5, seed=4), DT, qpos_noise=2e-4, qvel_noise=5e-3, seed=3)
+    p = save_npz(tmp_path / "p.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    ds = build_dataset(m, [load_log(p, m)], window_s=0.3)
+    np.testing.assert_allclose(host_pass(m, ds)["tau_peak"], _net_force_peak(m, ds), rtol=1e-9)
