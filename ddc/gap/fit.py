@@ -358,7 +358,11 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
             g = J.T @ r
             A = J.T @ J
             dA = np.diag(A).copy()
-            dA = np.where(dA > 0, dA, max(float(dA.max()), 1.0) * 1e-9)
+            # Marquardt scaling with a floor: a parameter whose column is (nearly) zero at s, such as a COM
+            # offset across a link whose effect is second order there (arm-31-009: link1.y, A_jj ~ 5e-21),
+            # would otherwise be damped by its own A_jj and take a box-wide step at every λ, so that
+            # no step is ever accepted and the fit stops at its start
+            dA = np.maximum(dA, max(float(dA.max()), 1.0) * 1e-9)
             accepted = False
             for _ in range(8):
                 try:
