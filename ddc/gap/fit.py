@@ -10,8 +10,9 @@ A candidate frees the entries ``idx`` of θ inside their prior box; the rest sta
            \Big(\frac{\hat y_{w,h,d}(\theta(s)) - y_{w,h,d}}{\sigma_d}\Big)^2
 
 over windows that each start from the logged state (multiple shooting with measured initial
-states). Levenberg–Marquardt with Marquardt scaling, steps projected onto the box, accepted only
-when ``c`` decreases. The Jacobian ``∂r/∂s`` comes from MJX forward mode (``jax.jacfwd``,
+states). Levenberg–Marquardt with Marquardt scaling (the damping of each parameter floored at 1e-9 of
+the largest, so a parameter acting only at second order cannot take box-wide steps), steps projected
+onto the box, accepted only when ``c`` decreases. The Jacobian ``∂r/∂s`` comes from MJX forward mode (``jax.jacfwd``,
 ``gradient="jacfwd"``). Where a column is NaN/Inf or identically zero — dry friction at stick,
 a saturation limit above every force, a delay/gap at an exact kink — it is replaced by a central
 difference with a *wide* step (``fd_step`` = 2 % of the prior box): a zero-order, smoothed
