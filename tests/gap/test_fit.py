@@ -392,45 +392,28 @@ def test_a_singular_fit_reports_its_condition_without_a_numpy_warning():
     assert fr.cond > 1e8 and fr.inert[2] and any("ill-conditioned" in m for m in fr.warnings)
 
 
-class _Win(NamedTuple):
-    y: np.ndarray
-    mask: np.ndarray
-    weight: np.ndarray
-    qpos0: np.ndarray
-    qvel0: np.ndarray
-
-    @property
-    def n(self):
-        return self.y.shape[0]
-
-
 class _Quadratic:
-    """y = a x + (b² + ε b) z: ``b`` acts at second order at b = 0 (a COM offset across a link), its
-    Jacobian column there is ε z, nonzero but ~1e-9 of ``a``'s."""
+    """y = a X₀ + (b² + ε b) X₁ (``_Windows.X`` [N, W, 1, 2]): ``b`` acts at second order at b = 0
+    (a COM offset across a link), its Jacobian column there is ε X₁, nonzero but ~1e-9 of ``a``'s."""
 
-    def __init__(self, x, z, eps=1e-9):
-        self.x, self.z, self.eps = x, z, eps
+    eps = 1e-9
 
-    def predict(self, theta, w, one_step=False):
+    def predict(self, theta, w):
         a, b = theta
-        return (a * self.x + (b * b + self.eps * b) * self.z)[..., None], {}
+        return a * w.X[..., 0] + (b * b + self.eps * b) * w.X[..., 1], None
 
 
 def test_a_second_order_parameter_does_not_hold_the_fit_at_its_start():
     """Marquardt scaling damps each parameter by its own A_jj; a nearly zero column then takes a
     box-wide step at every λ, every step is rejected and the fit stopped at the start (arm-31-009's
     COM offset: 19.5 → 15.5 while the truth has 7.0). With the floor the strong parameter is found."""
-    from ddc.gap.effects import Layout
-
     rng = np.random.default_rng(0)
     N, W = 8, 10
-    x, z = rng.standard_normal((N, W)), rng.standard_normal((N, W))
-    plant = _Quadratic(x, z)
-    y = plant.predict(np.array([0.5, 0.0]), None)[0] + 1e-3 * rng.standard_normal((N, W, 1))
-    w = _Win(y, np.ones((N, W, 1)), np.ones(N), np.zeros((N, 1)), np.zeros((N, 1)))
-    lay = Layout(names=["e[a]", "e[b]"], effect=["e", "e"], unit=["1", "1"], neutral=np.zeros(2),
-                 lo=-np.ones(2), hi=np.ones(2), slices={"e": slice(0, 2)}, applicable={"e": (True, "")},
-                 index={"e": ["a", "b"]}, sizes={})
+    w = _Windows(y=np.zeros((N, W, 1)), mask=np.ones((N, W, 1)), weight=np.ones(N), qpos0=np.zeros((N, 1)),
+                 qvel0=np.zeros((N, 1)), X=rng.standard_normal((N, W, 1, 2)))
+    plant = _Quadratic()
+    w = w._replace(y=plant.predict(np.array([0.5, 0.0]), w)[0] + 1e-3 * rng.standard_normal((N, W, 1)))
+    lay = SimpleNamespace(lo=-np.ones(2), hi=np.ones(2), neutral=np.zeros(2), P=2, names=["a", "b"])
     fr = fit_candidate(plant, lay, "e", ("e",), np.arange(2), w, np.ones(1), FitConfig(gradient="fd"))
     assert fr.theta[0] == pytest.approx(0.5, abs=1e-3), (fr.theta, fr.status, fr.n_iter)
     assert abs(fr.theta[1]) < 0.05
