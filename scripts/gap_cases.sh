@@ -6,7 +6,8 @@
 # Usage: GAP_SYSTEMS=pendulum,cartpole,arm GAP_SEEDS="0 1 2" GAP_PROCS=15 bash scripts/gap_cases.sh ROOT
 #   GAP_ONLY=id,id,... restricts the cases and gives their priority order (all of the seeds' cases, sorted,
 #   otherwise; an id no seed has is an error); GAP_CPP cores per process (1); GAP_CORE0 first core (0), so
-#   that two runs side by side use disjoint cores; GAP_DURATION log length [s] (default: the system's).
+#   that two runs side by side use disjoint cores; GAP_DURATION log length [s] (default: the system's);
+#   GAP_DIAG_SET="field=value ..." DiagnoseConfig fields for the diagnoses (--diagnose-set).
 #   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
 set -u
 ROOT=${1:?output root}
@@ -15,6 +16,8 @@ SEEDS=${GAP_SEEDS:-0}
 CPP=${GAP_CPP:-1}
 CORE0=${GAP_CORE0:-0}
 DUR=${GAP_DURATION:-}
+DSET=""
+for kv in ${GAP_DIAG_SET:-}; do DSET="$DSET --diagnose-set $kv"; done
 PROCS=${GAP_PROCS:-$(( ($(nproc) - CORE0) / CPP ))}
 mkdir -p "$ROOT"
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1
@@ -41,6 +44,6 @@ EOF
 echo "$(wc -l < "$ROOT/jobs.txt") jobs on $PROCS processes"
 xargs -P "$PROCS" -L 1 --process-slot-var=SLOT bash -c \
   'a=$(( ('"$CORE0"' + SLOT * '"$CPP"') % $(nproc) )); taskset -c $a-$(( a + '"$CPP"' - 1 )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
-     --out '"$ROOT"'/seed"$0" --only "$1" --no-progress > '"$ROOT"'/seed"$0"/"$1".log 2>&1; echo "$(date +%T) $0 $1 rc=$?"' \
+     --out '"$ROOT"'/seed"$0" --only "$1" --no-progress '"$DSET"' > '"$ROOT"'/seed"$0"/"$1".log 2>&1; echo "$(date +%T) $0 $1 rc=$?"' \
   < "$ROOT/jobs.txt" >> "$ROOT/jobs.log" 2>&1
 echo "done: $(wc -l < "$ROOT/jobs.log") jobs"

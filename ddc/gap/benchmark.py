@@ -1261,6 +1261,9 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
                          "(current rules, no refitting), then score")
     ap.add_argument("--redecide-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="with --redecide: change a DiagnoseConfig decision field (e.g. stability_alpha=0); repeatable")
+    ap.add_argument("--diagnose-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="diagnose with this DiagnoseConfig field changed (e.g. numerics_correct=true); repeatable. "
+                         "Each diagnosis.json records its config")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
@@ -1278,22 +1281,27 @@ def _parse_shard(text):
     return (k, n)
 
 
-def _parse_sets(items) -> dict:
-    """``["stability_alpha=0", ...]`` → ``{"stability_alpha": 0.0}`` (numbers as float, true/false as bool)."""
+def _parse_sets(items, flag: str = "--redecide-set") -> dict:
+    """``["stability_alpha=0", ...]`` → ``{"stability_alpha": 0.0}`` (true/false as bool; numbers as
+    the field's default's type: int fields stay int)."""
     from ddc.gap.diagnose import DiagnoseConfig
 
-    known = {f.name for f in dataclasses.fields(DiagnoseConfig)}
+    defaults = {f.name: getattr(DiagnoseConfig(), f.name) for f in dataclasses.fields(DiagnoseConfig)}
     out = {}
     for it in items:
         k, sep, v = str(it).partition("=")
-        if not sep or k not in known:
-            raise SystemExit(f"--redecide-set expects FIELD=VALUE with FIELD a DiagnoseConfig field, got {it!r}")
+        if not sep or k not in defaults:
+            raise SystemExit(f"{flag} expects FIELD=VALUE with FIELD a DiagnoseConfig field, got {it!r}")
         out[k] = {"true": True, "false": False}.get(v.lower(), None)
         if out[k] is None:
             try:
                 out[k] = float(v)
             except ValueError:
-                raise SystemExit(f"--redecide-set {k}: not a number or true/false: {v!r}") from None
+                raise SystemExit(f"{flag} {k}: not a number or true/false: {v!r}") from None
+            if isinstance(defaults[k], int) and not isinstance(defaults[k], bool):
+                if out[k] != int(out[k]):
+                    raise SystemExit(f"{flag} {k}: an integer field, got {v!r}")
+                out[k] = int(out[k])
     return out
 
 
@@ -1314,6 +1322,7 @@ def main(args=None) -> int:
                         config=cfg, generate_only=bool(getattr(args, "generate_only", False)),
                         progress=not getattr(args, "no_progress", False), shard=_parse_shard(getattr(args, "shard", None)),
                         only=[c for c in str(getattr(args, "only", "") or "").split(",") if c],
+                        diagnose_options=_parse_sets(getattr(args, "diagnose_set", []) or [], "--diagnose-set"),
                         score_only=bool(getattr(args, "score_only", False)),
                         redecide=bool(getattr(args, "redecide", False)),
                         redecide_overrides=_parse_sets(getattr(args, "redecide_set", []) or []))

@@ -124,7 +124,10 @@ def fit_blackbox(ds, plant, onestep, train_idx, heldout_idx, theta0, cfg: BlackB
 
     # open-loop evaluation on held-out windows
     step_fn = jax.jit(jax.vmap(lambda h, x: gru.apply(params, h, x)))
-    w = ds.windows(heldout_idx, plant.Ph, Hb=plant.Hb)
+    # the logged targets: the GRU learns the one-step residual of the logs, the model step's own error
+    # included, so it is scored against them too (the physical candidates' targets carry the step's
+    # first-order correction instead, DiagnoseConfig.numerics_correct)
+    w = ds.windows(heldout_idx, plant.Ph, Hb=plant.Hb, offset=False)
     N = w.n
     h = jnp.zeros((N, cfg.hidden))
     for b in range(B, 0, -1):  # burn-in on logged history

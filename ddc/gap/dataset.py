@@ -51,6 +51,10 @@ class Dataset:
     win_block: np.ndarray = field(default=None)  # [Nw]
     blocks: list = field(default_factory=list)  # dicts {log, t_start, t_end, windows}
     notes: list = field(default_factory=list)
+    # per log [T, ny] or None: added to the windows' targets (``windows(offset=True)``); the nominal
+    # model's own discretization error, so that a fit compares its predictions with what the model
+    # at a converged step would have to match (``DiagnoseConfig.numerics_correct``)
+    y_offset: list | None = None
 
     @property
     def ny(self) -> int:
@@ -60,14 +64,18 @@ class Dataset:
     def n_windows(self) -> int:
         return len(self.win_log)
 
-    def windows(self, idx, Ph: int, W: int | None = None, Hb: int = 0) -> Windows:
-        """Windows of global indices ``idx`` (``W`` defaults to the dataset's; ``Hb``: play history)."""
+    def windows(self, idx, Ph: int, W: int | None = None, Hb: int = 0, offset: bool = True) -> Windows:
+        """Windows of global indices ``idx`` (``W`` defaults to the dataset's; ``Hb``: play history).
+        ``offset``: targets ``y + y_offset`` when the dataset has offsets (else the logged ``y``)."""
         W = self.W if W is None else W
+        if offset and self.y_offset is not None and W != self.W:
+            raise ValueError(f"target offsets are defined on the dataset's windows (W={self.W}), not W={W}")
         idx = np.asarray(idx, int)
         parts = []
         for li in np.unique(self.win_log[idx]):
             sel = idx[self.win_log[idx] == li]
-            parts.append((sel, make_windows(self.qpos[li], self.qvel[li], self.ctrl[li], self.tglob[li], self.y[li],
+            y = self.y[li] if not offset or self.y_offset is None else self.y[li] + self.y_offset[li]
+            parts.append((sel, make_windows(self.qpos[li], self.qvel[li], self.ctrl[li], self.tglob[li], y,
                                             self.mask[li], self.win_start[sel], W, Ph, Hb)))
         if not parts:
             raise ValueError("no windows selected")
@@ -75,6 +83,20 @@ class Dataset:
         w = Windows.concat([p[1] for p in parts])
         pos = {int(g): i for i, g in enumerate(order)}
         return w.take(np.array([pos[int(g)] for g in idx]))
+
+    def set_window_offsets(self, D: np.ndarray) -> None:
+        """Store ``D [n_windows, W, ny]`` (one per window, in global window order) as ``y_offset``:
+        window ``g``'s targets ``k+1..k+W`` become ``y + D[g]``. The windows tile each log without
+        overlap, so every sample takes at most one window's offset; one-step windows
+        (:meth:`steps`) keep the logged ``y``."""
+        D = np.asarray(D, float)
+        if D.shape != (self.n_windows, self.W, self.ny):
+            raise ValueError(f"offsets must be [n_windows, W, ny] = {(self.n_windows, self.W, self.ny)}, got {D.shape}")
+        off = [np.zeros_like(y, dtype=float) for y in self.y]
+        for g in range(self.n_windows):
+            k = int(self.win_start[g])
+            off[int(self.win_log[g])][k + 1:k + 1 + self.W] = D[g]
+        self.y_offset = off
 
     def steps(self, li: int, Ph: int, Hb: int = 0) -> Windows:
         """One-step windows at every step ``0..T-2`` of log ``li``."""

@@ -192,7 +192,7 @@ from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, ini
                          signflip_pvalue, window_errors, window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
-from ddc.gap.simulate import Plant, discretization_error
+from ddc.gap.simulate import Plant, discretization_error, discretization_offsets
 
 __all__ = ["DiagnoseConfig", "Diagnosis", "diagnose", "resolve_model"]
 
@@ -257,6 +257,13 @@ class DiagnoseConfig:
     numerics_refine: the nominal model's own discretization error per coordinate
       (:func:`ddc.gap.simulate.discretization_error`, the step divided by this factor; 0 skips it)
       is reported in ``where["numerics"]`` and added to the focused test's per-coordinate floor.
+    numerics_correct: take that error out of the multi-step targets to first order: each window's
+      targets become :math:`y + D`, :math:`D = \hat y_h(\theta_0) - \hat y_{h/r}(\theta_0)`
+      (:func:`ddc.gap.simulate.discretization_offsets`), so the model at its own step ``h`` is
+      fitted and scored against what it would have to match at a converged step, and no effect
+      is fitted to stand in for the step (the rc_car's 5 ms steering servo, ``docs/gap.md``).
+      Localization's one-step pass and the black box keep the logged targets (the black box
+      learns the step's error along with the rest). Needs ``numerics_refine >= 2``.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     fit_workers: candidate fits run in this many threads at once (0: one per CPU core the
@@ -305,6 +312,7 @@ class DiagnoseConfig:
     focus_alpha: float = 0.0
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
+    numerics_correct: bool = False
     simex: bool = True
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -676,6 +684,14 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     all_w = np.arange(ds.n_windows)
     w_all = ds.windows(all_w, plant.Ph, Hb=plant.Hb)
     notes += _raise_noise_dominated_scales(ds, plant, theta0, w_all, cfg.scale_noise_ratio, cfg.seed)
+    D_num = None
+    if cfg.numerics_correct and cfg.numerics_refine:
+        # first order: y_fine(θ) ≈ y_h(θ) - D(θ0), so y_h(θ) is fitted to y + D (DiagnoseConfig.numerics_correct)
+        t_num = time.time()
+        D_num, ok_num = discretization_offsets(plant, w_all, refine=cfg.numerics_refine)
+        ds.set_window_offsets(D_num)
+        w_all = ds.windows(all_w, plant.Ph, Hb=plant.Hb)
+        timing["numerics_s"] = time.time() - t_num
     e0_all, err2_all = window_errors(plant, theta0, w_all, ds.sig)
     onestep = one_step(plant, ds, theta0)
     host = host_pass(m, ds, onestep)
@@ -724,7 +740,11 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     m_tr = w_all.mask[tr]
     train_gap_dims = err2_all[tr].sum((0, 1)) / np.maximum(m_tr.sum((0, 1)), 1)
     # the nominal model's own discretization error (never reads the logged outputs, so all windows)
-    if cfg.numerics_refine:
+    if D_num is not None:  # the offsets already simulated every window
+        mk = np.asarray(w_all.mask, float) * ok_num[:, None, None]
+        nd2, ncnt = np.sum(D_num ** 2 * mk, (0, 1)), mk.sum((0, 1))
+        numerics_dims = nd2 / ds.sig ** 2 / np.maximum(ncnt, 1)
+    elif cfg.numerics_refine:
         t_num = time.time()
         nd2, ncnt = discretization_error(plant, w_all, refine=cfg.numerics_refine)
         numerics_dims = nd2 / ds.sig ** 2 / np.maximum(ncnt, 1)
@@ -742,7 +762,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     if cfg.numerics_refine and big:
         notes.append(f"the nominal model's timestep ({plant.h:.3g} s) alone moves its predictions by more than the "
                      f"noise floor in {', '.join(big[:4])}{', ...' if len(big) > 4 else ''} (up to "
-                     f"{over.max():.3g}x): part of the gap there is numerical; a smaller timestep removes it")
+                     f"{over.max():.3g}x): part of the gap there is numerical; " +
+                     ("it is taken out of the fitted and scored targets to first order (numerics_correct)"
+                      if D_num is not None else "a smaller timestep removes it, or numerics_correct=True"))
 
     # ---- fit candidates
     fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient, refine_starts=cfg.refine_starts)

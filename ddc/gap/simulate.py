@@ -47,7 +47,7 @@ from mujoco import mjx
 
 from ddc.gap.effects import BIG_FORCE, K_EVENTS, TINY_FRICTION, Layout
 
-__all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_error"]
+__all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_offsets", "discretization_error"]
 
 
 class Windows(NamedTuple):
@@ -451,24 +451,22 @@ class Plant:
         return np.concatenate(rs, 0), np.concatenate(Js, 0)
 
 
-def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: int = 100,
-                         tolerance: float = 1e-10, max_windows: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    r"""Per output coordinate ``(Σ Δ², Σ mask)`` ``([ny], [ny])`` of the nominal model's own
-    numerical error on windows ``w``: :math:`\Delta = \hat y_h - \hat y_{h/r}`, the open-loop
-    predictions (MuJoCo C, the nominal model at neutral parameters, the window's logged initial
-    state and controls) at the plant's timestep ``h`` and at ``h / refine`` with a converged
-    solver (``iterations``, ``tolerance``). It never reads the logged outputs, so it is the part of
-    any gap that comes from the timestep and solver settings, not from missing physics: a stiff
-    position servo at a coarse step is damped numerically, and an effect fitted on it would only
-    stand in for the step (rc_car steering, ``docs/gap.md``). Units: those of the outputs, squared.
-    At most ``max_windows`` evenly spaced windows are simulated (a mean per coordinate; long logs
-    would otherwise cost minutes of Python-driven stepping).
+def discretization_offsets(plant: Plant, w: Windows, refine: int = 4, iterations: int = 100,
+                           tolerance: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    r"""The nominal model's own numerical error on every window of ``w``: ``(D [n, W, ny], ok [n])``.
+
+    :math:`D = \hat y_h - \hat y_{h/r}`, the open-loop predictions (MuJoCo C, the nominal model at
+    neutral parameters, the window's logged initial state and controls) at the plant's timestep
+    ``h`` and at ``h / refine`` with a converged solver (``iterations``, ``tolerance``), in the
+    units of the outputs. It never reads the logged outputs, so it is the part of any gap that
+    comes from the timestep and solver settings, not from missing physics: a stiff position servo
+    at a coarse step is damped numerically, and an effect fitted on it would only stand in for the
+    step (rc_car steering, ``docs/gap.md``). ``ok[i]`` is False (and ``D[i]`` zero) where either
+    simulation diverges: such a window says nothing about the step size.
     """
     refine = int(refine)
     if refine < 2:
         raise ValueError(f"refine must be >= 2, got {refine}")
-    if w.n > max_windows:
-        w = w.take(np.unique(np.linspace(0, w.n - 1, max_windows).round().astype(int)))
     m0 = plant.mj
     m1 = copy.deepcopy(m0)
     m1.opt.timestep = m0.opt.timestep / refine
@@ -478,8 +476,8 @@ def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: 
     d0, d1 = mujoco.MjData(m0), mujoco.MjData(m1)
     n, W, Ph = plant.n_substeps, w.y.shape[1], plant.Ph
     oq, ov = plant.out_qpos, plant.out_qvel
-    ss = np.zeros(plant.ny)
-    cnt = np.zeros(plant.ny)
+    D = np.zeros((w.n, W, plant.ny))
+    ok = np.zeros(w.n, bool)
     for i in range(w.n):
         Y = []
         for m, d, k_sub in ((m0, d0, n), (m1, d1, n * refine)):
@@ -487,7 +485,7 @@ def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: 
             d.qpos[:] = w.qpos0[i]
             d.qvel[:] = w.qvel0[i]
             ys = np.zeros((W, plant.ny))
-            ok = True
+            fine = True
             for k in range(W):
                 if plant.nu:
                     d.ctrl[:] = np.clip(w.uhist[i, Ph + k], plant.cr_lo, plant.cr_hi)
@@ -496,12 +494,26 @@ def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: 
                 ys[k, :len(oq)] = d.qpos[oq]
                 ys[k, len(oq):] = d.qvel[ov]
                 if not np.all(np.isfinite(ys[k])):
-                    ok = False
+                    fine = False
                     break
-            Y.append(ys if ok else None)
-        if Y[0] is None or Y[1] is None:
-            continue  # a window that diverges in either simulation says nothing about the step size
-        mk = np.asarray(w.mask[i], float) * float(w.weight[i])
-        ss += np.sum((Y[0] - Y[1]) ** 2 * mk, 0)
-        cnt += mk.sum(0)
-    return ss, cnt
+            Y.append(ys if fine else None)
+        if Y[0] is not None and Y[1] is not None:
+            D[i], ok[i] = Y[0] - Y[1], True
+    return D, ok
+
+
+def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: int = 100,
+                         tolerance: float = 1e-10, max_windows: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    r"""Per output coordinate ``(Σ D², Σ mask)`` ``([ny], [ny])`` of the nominal model's own
+    numerical error :math:`D` (:func:`discretization_offsets`) on windows ``w``, weighted by the
+    windows' masks and weights; diverged windows are left out. Units: those of the outputs, squared.
+    At most ``max_windows`` evenly spaced windows are simulated (a mean per coordinate; long logs
+    would otherwise cost minutes of Python-driven stepping).
+    """
+    if int(refine) < 2:
+        raise ValueError(f"refine must be >= 2, got {refine}")
+    if w.n > max_windows:
+        w = w.take(np.unique(np.linspace(0, w.n - 1, max_windows).round().astype(int)))
+    D, ok = discretization_offsets(plant, w, refine, iterations, tolerance)
+    mk = np.asarray(w.mask, float) * np.asarray(w.weight, float)[:, None, None] * ok[:, None, None]
+    return np.sum(D ** 2 * mk, (0, 1)), mk.sum((0, 1))

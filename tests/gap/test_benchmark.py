@@ -245,9 +245,14 @@ def test_to_prediction_reads_the_diagnosis_json():
 def test_redecide_set_parses_decision_fields():
     assert B._parse_sets(["stability_alpha=0", "alpha=0.05", "blackbox=false"]) == {
         "stability_alpha": 0.0, "alpha": 0.05, "blackbox": False}
-    for bad in (["nope=1"], ["alpha"], ["alpha=x"]):
+    for bad in (["nope=1"], ["alpha"], ["alpha=x"], ["numerics_refine=2.5"]):
         with pytest.raises(SystemExit):
             B._parse_sets(bad)
+    # an int field stays an int (a diagnosis option such as the refinement factor is used as one)
+    got = B._parse_sets(["numerics_refine=8", "numerics_correct=true"], "--diagnose-set")
+    assert got == {"numerics_refine": 8, "numerics_correct": True} and type(got["numerics_refine"]) is int
+    args = B.build_parser().parse_args(["--diagnose-set", "numerics_correct=true", "--diagnose-set", "seed=3"])
+    assert B._parse_sets(args.diagnose_set, "--diagnose-set") == {"numerics_correct": True, "seed": 3}
 
 
 def test_sensitivity_sums_each_groups_counts_and_lists_the_answers_a_setting_changes():

@@ -82,6 +82,26 @@ def test_answer_does_not_depend_on_the_fit_thread_count(tmp_path):
         DiagnoseConfig(fit_workers=-1)
 
 
+def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path):
+    """The 'real' system is the nominal pendulum itself at an eighth of a coarse 10 ms step: every
+    bit of the gap is the step's. Uncorrected it is many noise floors; with ``numerics_correct``
+    the targets carry the step's first-order error and the gap is back at the floor."""
+    m = mujoco.MjModel.from_xml_path(PEND)
+    m.opt.timestep = DT
+    T = int(10.0 / DT)
+    lg = simulate_log(m, excitation(T, DT, 1, 1.5, seed=21), DT, substeps=8, qpos_noise=2e-4, qvel_noise=5e-3, seed=1)
+    log = save_npz(tmp_path / "fine.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    kw = dict(effects=("armature", "actuator_gain"), blackbox=False)
+    off, on = (diagnose(m, [log], _cfg(numerics_correct=c, **kw)) for c in (False, True))
+    assert off.data["config"]["numerics_correct"] is False and on.data["config"]["numerics_correct"] is True
+    g_off, g_on = (d.data["how_far"]["gap_before_over_floor"] for d in (off, on))
+    assert g_off > 5.0 and g_on < 2.0, (g_off, g_on)
+    assert on.best_effect == "none", on.summary()
+    assert any("taken out of the fitted and scored targets" in n for n in on.data["notes"])
+    # the step's error itself is reported the same way either way
+    assert on.data["where"]["numerics"]["over_noise_floor"]["qpos:hinge"] > 5.0
+
+
 def _strip(o):
     """The diagnosis without what legitimately differs between runs: wall times and the notes."""
     if isinstance(o, dict):

@@ -270,6 +270,41 @@ def test_discretization_error_is_the_models_own_and_shrinks_with_the_step(tmp_pa
     assert np.all(cnt8 == w.take(np.unique(np.linspace(0, w.n - 1, 8).round().astype(int))).mask.sum((0, 1)))
 
 
+def test_numerics_offsets_make_the_nominal_match_a_log_of_its_own_converged_step(tmp_path):
+    """A noise-free log of the nominal model itself at a quarter of its step: the nominal's window
+    error against it is all numerics, and the offsets (y + D) take it out to the MJX-vs-C level."""
+    from ddc.gap.fit import window_errors
+    from ddc.gap.simulate import discretization_error, discretization_offsets
+
+    m = mujoco.MjModel.from_xml_path(PEND)
+    m.opt.timestep = DT / 2  # a coarse step: two substeps per sample
+    T = int(6.0 / DT)
+    lg = simulate_log(m, excitation(T, DT, 1, 1.5, seed=5), DT, substeps=8)
+    p = save_npz(tmp_path / "fine.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    ds, lay, plant, _, _ = _prepare(m, p)
+    assert plant.n_substeps == 2
+    idx = np.arange(ds.n_windows)
+    w = ds.windows(idx, plant.Ph, Hb=plant.Hb)
+    D, ok = discretization_offsets(plant, w, refine=4)
+    assert D.shape == w.y.shape and ok.all()
+    e_raw, _ = window_errors(plant, lay.neutral, w, ds.sig)
+    ds.set_window_offsets(D)
+    wc = ds.windows(idx, plant.Ph, Hb=plant.Hb)
+    # each window's own offsets, on its own targets (to the rounding of y + D)
+    np.testing.assert_allclose(wc.y - w.y, D, rtol=0, atol=1e-14 * max(np.abs(w.y).max(), 1))
+    e_c, _ = window_errors(plant, lay.neutral, wc, ds.sig)
+    assert e_raw.mean() > 0 and e_c.mean() < 1e-6 * e_raw.mean(), (e_c.mean(), e_raw.mean())
+    # the logged targets stay available (the black box is scored on them); other window lengths refuse
+    np.testing.assert_array_equal(ds.windows(idx, plant.Ph, Hb=plant.Hb, offset=False).y, w.y)
+    with pytest.raises(ValueError, match="offsets"):
+        ds.windows(idx[:3], plant.Ph, W=ds.W - 1)
+    with pytest.raises(ValueError, match="n_windows"):
+        ds.set_window_offsets(D[:-1])
+    # discretization_error is the same simulations summed
+    ss, cnt = discretization_error(plant, w, refine=4)
+    np.testing.assert_allclose(ss, np.sum(D ** 2 * w.mask, (0, 1)), rtol=1e-12)
+
+
 class _Windows(NamedTuple):
     """The fields of ``ddc.gap.dataset`` windows that ``fit_candidate`` reads, plus a design ``X``."""
     y: np.ndarray  # [N, W, ny]
