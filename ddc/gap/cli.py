@@ -41,6 +41,9 @@ def _add_diagnose(sub):
     p.add_argument("--refine-starts", type=int, default=None, metavar="K",
                    help="descend from the K best starts of each multi-start candidate (default 3; 1 took "
                         "1/1.5 of the time on an RC-car log)")
+    p.add_argument("--numerics-correct", action="store_true",
+                   help="take the model timestep's own error (the model at its step against the model at a "
+                        "quarter of it, from the logged starts and controls) out of the fitted targets")
     p.add_argument("--no-blackbox", action="store_true", help="skip the GRU black-box model")
     p.add_argument("--resample", action="store_true", help="resample jittery time axes onto a uniform grid")
     p.add_argument("--no-html", action="store_true", help="write diagnosis.json only")
@@ -69,6 +72,8 @@ def run_diagnose(args) -> int:
         kw["gradient"] = args.gradient
     if args.refine_starts is not None:
         kw["refine_starts"] = args.refine_starts
+    if args.numerics_correct:
+        kw["numerics_correct"] = True
     try:  # a bad option value (DiagnoseConfig's ValueError) is reported like a bad log
         cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
                              mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)

@@ -331,6 +331,11 @@ def test_cli_writes_json_and_html(tmp_path):
     assert main(argv + ["--refine-starts", "1"]) == 0
     one = json.loads((out / "diagnosis.json").read_text())
     assert one["config"]["refine_starts"] == 1 and one["timing"]["fits_resumed"] == 0
+    # --numerics-correct too (off by default; its own folder, as DIR is re-read below)
+    assert data["config"]["numerics_correct"] is False
+    nc_out = tmp_path / "nc"
+    assert main([str(nc_out) if v == str(out) else v for v in argv] + ["--numerics-correct"]) == 0
+    assert json.loads((nc_out / "diagnosis.json").read_text())["config"]["numerics_correct"] is True
     assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
     assert data["decision"]["rules"]["focused"] == "off"  # off by default
     # and the decision itself is re-derived from those files without refitting
