@@ -258,12 +258,12 @@ class DiagnoseConfig:
       (:func:`ddc.gap.simulate.discretization_error`, the step divided by this factor; 0 skips it)
       is reported in ``where["numerics"]`` and added to the focused test's per-coordinate floor.
     numerics_correct: take that error out of the multi-step targets to first order: each window's
-      targets become :math:`y + D`, :math:`D = \hat y_h(\theta_0) - \hat y_{h/r}(\theta_0)`
+      targets become ``y + D``, ``D = ŷ_h(θ0) − ŷ_{h/r}(θ0)``
       (:func:`ddc.gap.simulate.discretization_offsets`), so the model at its own step ``h`` is
       fitted and scored against what it would have to match at a converged step, and no effect
       is fitted to stand in for the step (the rc_car's 5 ms steering servo, ``docs/gap.md``).
       Localization's one-step pass and the black box keep the logged targets (the black box
-      learns the step's error along with the rest). Needs ``numerics_refine >= 2``.
+      learns the step's error along with the rest). Needs ``numerics_refine >= 2`` (a ValueError otherwise).
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     fit_workers: candidate fits run in this many threads at once (0: one per CPU core the
@@ -334,6 +334,9 @@ class DiagnoseConfig:
             raise ValueError(f"config.refine_starts={self.refine_starts!r} must be an int >= 1")
         if not (isinstance(self.fit_workers, int) and self.fit_workers >= 0):
             raise ValueError(f"config.fit_workers={self.fit_workers!r} must be an int >= 0 (0: one per core)")
+        if self.numerics_correct and not (isinstance(self.numerics_refine, int) and self.numerics_refine >= 2):
+            raise ValueError(f"config.numerics_correct needs numerics_refine >= 2 (the finer step is the model's "
+                             f"divided by it), got {self.numerics_refine!r}")
         if not 0.05 <= self.heldout_fraction <= 0.7:
             raise ValueError(f"config.heldout_fraction={self.heldout_fraction} must be in [0.05, 0.7]")
 
@@ -685,7 +688,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     w_all = ds.windows(all_w, plant.Ph, Hb=plant.Hb)
     notes += _raise_noise_dominated_scales(ds, plant, theta0, w_all, cfg.scale_noise_ratio, cfg.seed)
     D_num = None
-    if cfg.numerics_correct and cfg.numerics_refine:
+    if cfg.numerics_correct:
         # first order: y_fine(θ) ≈ y_h(θ) - D(θ0), so y_h(θ) is fitted to y + D (DiagnoseConfig.numerics_correct)
         t_num = time.time()
         D_num, ok_num = discretization_offsets(plant, w_all, refine=cfg.numerics_refine)

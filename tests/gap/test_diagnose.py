@@ -100,6 +100,8 @@ def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path):
     assert any("taken out of the fitted and scored targets" in n for n in on.data["notes"])
     # the step's error itself is reported the same way either way
     assert on.data["where"]["numerics"]["over_noise_floor"]["qpos:hinge"] > 5.0
+    with pytest.raises(ValueError, match="numerics_correct needs numerics_refine"):
+        DiagnoseConfig(numerics_correct=True, numerics_refine=0)
 
 
 def _strip(o):
