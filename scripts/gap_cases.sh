@@ -44,6 +44,6 @@ EOF
 echo "$(wc -l < "$ROOT/jobs.txt") jobs on $PROCS processes"
 xargs -P "$PROCS" -L 1 --process-slot-var=SLOT bash -c \
   'a=$(( ('"$CORE0"' + SLOT * '"$CPP"') % $(nproc) )); taskset -c $a-$(( a + '"$CPP"' - 1 )) python3 -m benchmarks.gap_benchmark --systems '"$SYS"' --seed "$0" \
-     --out '"$ROOT"'/seed"$0" --only "$1" --no-progress '"$DSET"' > '"$ROOT"'/seed"$0"/"$1".log 2>&1; echo "$(date +%T) $0 $1 rc=$?"' \
+     --out '"$ROOT"'/seed"$0" --only "$1" --no-progress '"$DSET"' > '"$ROOT"'/seed"$0"/"$1".log 2>&1; rc=$?; echo "$(date +%T) $0 $1 rc=$rc"' \
   < "$ROOT/jobs.txt" >> "$ROOT/jobs.log" 2>&1
 echo "done: $(wc -l < "$ROOT/jobs.log") jobs"
