@@ -192,7 +192,7 @@ from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, ini
                          signflip_pvalue, window_errors, window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
-from ddc.gap.simulate import Plant, discretization_error, discretization_offsets
+from ddc.gap.simulate import Plant, discretization_error, discretization_offsets, discretization_sums
 
 __all__ = ["DiagnoseConfig", "Diagnosis", "diagnose", "resolve_model"]
 
@@ -743,15 +743,12 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     m_tr = w_all.mask[tr]
     train_gap_dims = err2_all[tr].sum((0, 1)) / np.maximum(m_tr.sum((0, 1)), 1)
     # the nominal model's own discretization error (never reads the logged outputs, so all windows)
-    if D_num is not None:  # the offsets already simulated every window
-        mk = np.asarray(w_all.mask, float) * ok_num[:, None, None]
-        nd2, ncnt = np.sum(D_num ** 2 * mk, (0, 1)), mk.sum((0, 1))
-        numerics_dims = nd2 / ds.sig ** 2 / np.maximum(ncnt, 1)
-    elif cfg.numerics_refine:
+    if cfg.numerics_refine:
         t_num = time.time()
-        nd2, ncnt = discretization_error(plant, w_all, refine=cfg.numerics_refine)
+        nd2, ncnt = (discretization_sums(D_num, ok_num, w_all) if D_num is not None  # every window, simulated above
+                     else discretization_error(plant, w_all, refine=cfg.numerics_refine))
         numerics_dims = nd2 / ds.sig ** 2 / np.maximum(ncnt, 1)
-        timing["numerics_s"] = time.time() - t_num
+        timing["numerics_s"] = timing.get("numerics_s", 0.0) + time.time() - t_num
     else:
         numerics_dims = np.zeros(len(ds.dims))
     over = numerics_dims / np.maximum(floor_dims, 1e-300)

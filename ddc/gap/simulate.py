@@ -47,7 +47,8 @@ from mujoco import mjx
 
 from ddc.gap.effects import BIG_FORCE, K_EVENTS, TINY_FRICTION, Layout
 
-__all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_offsets", "discretization_error"]
+__all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_offsets", "discretization_error",
+           "discretization_sums"]
 
 
 class Windows(NamedTuple):
@@ -510,10 +511,13 @@ def discretization_error(plant: Plant, w: Windows, refine: int = 4, iterations: 
     At most ``max_windows`` evenly spaced windows are simulated (a mean per coordinate; long logs
     would otherwise cost minutes of Python-driven stepping).
     """
-    if int(refine) < 2:
-        raise ValueError(f"refine must be >= 2, got {refine}")
     if w.n > max_windows:
         w = w.take(np.unique(np.linspace(0, w.n - 1, max_windows).round().astype(int)))
-    D, ok = discretization_offsets(plant, w, refine, iterations, tolerance)
-    mk = np.asarray(w.mask, float) * np.asarray(w.weight, float)[:, None, None] * ok[:, None, None]
-    return np.sum(D ** 2 * mk, (0, 1)), mk.sum((0, 1))
+    return discretization_sums(*discretization_offsets(plant, w, refine, iterations, tolerance), w)
+
+
+def discretization_sums(D: np.ndarray, ok: np.ndarray, w: Windows) -> tuple[np.ndarray, np.ndarray]:
+    """``(Σ D², Σ mask)`` ``([ny], [ny])`` of :func:`discretization_offsets`' ``(D, ok)`` on the same
+    windows ``w``, weighted by their masks and weights; diverged windows (``~ok``) left out."""
+    mk = np.asarray(w.mask, float) * np.asarray(w.weight, float)[:, None, None] * np.asarray(ok, float)[:, None, None]
+    return np.sum(np.asarray(D) ** 2 * mk, (0, 1)), mk.sum((0, 1))
