@@ -160,12 +160,19 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   score names the answer (``evidence: "focused"``); the adequacy checks then use its focused
   residual ratio, and the stability check applies as to any answer. No coordinate above
   ``rho`` floors on the training split: no focused test. ``external_disturbance`` and pairs do
-  not enter. **Off by default** (``focus_alpha = 0``): run on the fresh rc_car seed 7 at 0.005, it
-  named viscous damping in a gap-free case (rc_car-7-008: two coordinates 3.6 focused floors
-  above the nominal, explained 61 %, p < 1e-4) and actuator gain for a Stribeck friction
-  (rc_car-7-003): the per-coordinate floor counts the noise, not the plant's own fidelity error,
-  which a few coordinates carry and an effect can absorb. Its inputs are still written, so
-  ``redecide(dir, focus_alpha=...)`` can try it.
+  not enter. **On by default** (``focus_alpha = 0.005``) since the twenty-sixth session. It was
+  off from rc_car seed 7, where the test as first written named viscous damping in a gap-free case
+  (rc_car-7-008: two coordinates 3.6 focused floors above the nominal, explained 61 %, p < 1e-4)
+  and actuator gain for a Stribeck friction (rc_car-7-003). The per-coordinate floor counted the
+  noise, not the nominal model's own step error, which the steering coordinates carry and an
+  effect can absorb; the numerics floor (``numerics_dims``, added to that floor) removed those
+  false attributions. Re-derived over the 1710 stored diagnoses of seeds 8–34 (pendulum, cartpole,
+  arm) and of the car seeds 7, 15, 22–24 and 34, all written after that floor existed, it
+  changes six answers, none of them into a false attribution: three misses become right
+  (cartpole-9-000, rc_car-15-007 and rc_car-34-005), one "none" for a cogging torque becomes
+  "unexplained", and two missed car payloads stay misses, named armature instead of "none"
+  (``benchmarks/results/gap_focus_default/``).
+  ``focus_alpha = 0`` turns it off.
 """
 from __future__ import annotations
 
@@ -252,8 +259,8 @@ class DiagnoseConfig:
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
-      ``"none"``; ``focus_alpha = 0`` (the default) turns it off; 0.005 is the level it was
-      designed for.
+      ``"none"``; 0.005 (the default) is the level it was designed for; ``focus_alpha = 0``
+      turns it off.
     numerics_refine: the nominal model's own discretization error per coordinate
       (:func:`ddc.gap.simulate.discretization_error`, the step divided by this factor; 0 skips it)
       is reported in ``where["numerics"]`` and added to the focused test's per-coordinate floor.
@@ -309,7 +316,7 @@ class DiagnoseConfig:
     stability_edge_sd: float = 2.0
     stability_position: bool = True
     stability_pairs: bool = True
-    focus_alpha: float = 0.0
+    focus_alpha: float = 0.005
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
     numerics_correct: bool = False
@@ -862,8 +869,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     box = prior_box(lay)
-    focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims, numerics_dims, train_gap_dims,
-                         ds.dims, cfg.focus_min_ratio)
+    # corrected targets (numerics_correct) no longer carry the step's error: the focused floor is the noise's
+    focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims,
+                         numerics_dims if D_num is None else 0.0, train_gap_dims, ds.dims, cfg.focus_min_ratio)
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
@@ -1138,8 +1146,9 @@ def focus_weights(train_gap_dims, floor_dims, min_ratio: float) -> np.ndarray:
 def focus_inputs(ed0, count, floor_dims, numerics_dims, train_gap_dims, dims, min_ratio: float) -> dict:
     """The ``focus`` argument of :func:`decide`, from the nominal per-coordinate held-out errors
     ``ed0 [N, D]`` and counts ``[N, D]``: the per-coordinate floor is the noise floor plus the
-    nominal model's own discretization error (``numerics_dims``, 0 where not computed), and the
-    weights come from the training gap (:func:`focus_weights`)."""
+    nominal model's own discretization error (``numerics_dims``; 0 where not computed, and where
+    ``numerics_correct`` took it out of the targets), and the weights come from the training gap
+    (:func:`focus_weights`)."""
     f = np.asarray(floor_dims, float) + np.asarray(numerics_dims, float)
     return {"ed0": np.asarray(ed0, float), "count": np.asarray(count, float), "dims": dims, "floor_dims": f,
             "u": focus_weights(train_gap_dims, f, min_ratio)}
@@ -1669,7 +1678,8 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     focus = None
     if all(k in z.files for k in ("ed_before", "ed_count", "floor_dims", "train_gap_dims")):
         focus = focus_inputs(z["ed_before"], z["ed_count"], z["floor_dims"],
-                             z["numerics_dims"] if "numerics_dims" in z.files else 0.0, z["train_gap_dims"],
+                             z["numerics_dims"] if ("numerics_dims" in z.files and not cfg.numerics_correct) else 0.0,
+                             z["train_gap_dims"],
                              [str(d) for d in z["dims"]] if "dims" in z.files else None, cfg.focus_min_ratio)
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]

@@ -3,6 +3,7 @@
 Held-out window errors are built so that each rule's statistic sits on a known side of its
 threshold; no model is fitted, so every branch is checked in milliseconds.
 """
+import dataclasses
 import math
 
 import numpy as np
@@ -455,7 +456,7 @@ def _focus_entry(effect, ed, ed0, n_params=1):
     return r
 
 
-# the level the focused test was designed for (off by default), at the family gain floor it was designed
+# the level the focused test was designed for (the default), at the family gain floor it was designed
 # with (1.0; 0.5 since the nineteenth seed would let the family route name the diluted cases itself)
 FOCUS = DiagnoseConfig(focus_alpha=0.005, min_gain_floor=1.0)
 
@@ -504,10 +505,12 @@ def test_focused_test_names_an_effect_diluted_over_many_coordinates():
     # the coordinates come from the training split: no training gap, no focused test
     dec, c = go(train=np.ones(25))
     assert dec["best_effect"] == "none" and dec["focus"]["dims"] == [] and "evidence" not in c[0]
-    # and the switch, off by default
-    for cfg in (DiagnoseConfig(focus_alpha=0.0), DiagnoseConfig()):
-        dec, c = go(cfg=cfg)
-        assert dec["best_effect"] == "none" and dec["focus"] is None
+    # on by default at the level it was designed for; focus_alpha = 0 switches it off
+    assert DiagnoseConfig().focus_alpha == FOCUS.focus_alpha
+    dec, c = go(cfg=dataclasses.replace(DiagnoseConfig(), min_gain_floor=FOCUS.min_gain_floor))
+    assert dec["best_effect"] == "actuator_gain" and c[0]["evidence"] == "focused"
+    dec, c = go(cfg=dataclasses.replace(FOCUS, focus_alpha=0.0))
+    assert dec["best_effect"] == "none" and dec["focus"] is None
     # without focus inputs (a diagnosis written before they were stored) nothing changes either
     c = [_focus_entry("actuator_gain", fix, ed0)]
     e0 = ed0.mean(1)

@@ -82,7 +82,7 @@ def test_answer_does_not_depend_on_the_fit_thread_count(tmp_path):
         DiagnoseConfig(fit_workers=-1)
 
 
-def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path):
+def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path, monkeypatch):
     """The 'real' system is the nominal pendulum itself at an eighth of a coarse 10 ms step: every
     bit of the gap is the step's. Uncorrected it is many noise floors; with ``numerics_correct``
     the targets carry the step's first-order error and the gap is back at the floor."""
@@ -92,7 +92,12 @@ def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path):
     lg = simulate_log(m, excitation(T, DT, 1, 1.5, seed=21), DT, substeps=8, qpos_noise=2e-4, qvel_noise=5e-3, seed=1)
     log = save_npz(tmp_path / "fine.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
     kw = dict(effects=("armature", "actuator_gain"), blackbox=False)
+    D = importlib.import_module("ddc.gap.diagnose")
+    real, seen = D.focus_inputs, []
+    monkeypatch.setattr(D, "focus_inputs", lambda *a: seen.append(np.asarray(a[3], float)) or real(*a))
     off, on = (diagnose(m, [log], _cfg(numerics_correct=c, **kw)) for c in (False, True))
+    # the focused test's floor adds the step's error only where the targets still carry it
+    assert len(seen) == 2 and seen[0].max() > 0 and not np.any(seen[1])
     assert off.data["config"]["numerics_correct"] is False and on.data["config"]["numerics_correct"] is True
     g_off, g_on = (d.data["how_far"]["gap_before_over_floor"] for d in (off, on))
     assert g_off > 5.0 and g_on < 2.0, (g_off, g_on)
@@ -338,8 +343,8 @@ def test_cli_writes_json_and_html(tmp_path):
     nc_out = tmp_path / "nc"
     assert main([str(nc_out) if v == str(out) else v for v in argv] + ["--numerics-correct"]) == 0
     assert json.loads((nc_out / "diagnosis.json").read_text())["config"]["numerics_correct"] is True
-    assert data["decision"]["focus"] is None and "focused" in data["decision"]["rules"]
-    assert data["decision"]["rules"]["focused"] == "off"  # off by default
+    # the focused test is on by default, and runs only where the answer would otherwise be "none"
+    assert data["decision"]["focus"] is None and "0.005" in data["decision"]["rules"]["focused"]
     # and the decision itself is re-derived from those files without refitting
     from ddc.gap import redecide
 
@@ -347,10 +352,10 @@ def test_cli_writes_json_and_html(tmp_path):
     assert again["best_effect"] == data["best_effect"]
     assert [r["effect"] for r in again["ranking"]] == [r["effect"] for r in data["ranking"]]
     assert [r.get("p_adjusted") for r in again["ranking"]] == [r.get("p_adjusted") for r in data["ranking"]]
-    # re-derived with the focused test on, the family test still names the effect first
-    on = redecide(out, focus_alpha=0.005)
-    assert on["best_effect"] == data["best_effect"] and on["decision"]["focus"] is None
-    assert "0.005" in on["decision"]["rules"]["focused"]
+    # re-derived with the focused test off, the family test still names the effect first
+    off = redecide(out, focus_alpha=0.0)
+    assert off["best_effect"] == data["best_effect"] and off["decision"]["focus"] is None
+    assert off["decision"]["rules"]["focused"] == "off"
     # alpha below 2^-n for any held-out count here: nothing can pass the family test
     strict = redecide(out, alpha=1e-9, localized_ratio=0.0)
     assert strict["best_effect"] in ("none", "unexplained") and not any(r.get("significant") for r in strict["ranking"])
