@@ -768,7 +768,8 @@ def fitted_primary(eff: Mapping, params: Mapping[str, float]) -> float | None:
     ``params``: ``"effect[target]"``-style names (``ddc.gap.effects.Layout.names``) -> value. The
     true target's entries are used when present (else all the effect's entries): com_offset -> the
     norm of its x/y/z, ground_friction -> scale × nominal μ, gain -> the entry farthest from 1,
-    everything else -> the entry of largest magnitude."""
+    external_disturbance -> the largest pulse amplitude in magnitude (the label's ``peak`` is
+    ``|A|`` while the pulses carry signs), everything else -> the entry of largest magnitude."""
     name = eff["name"]
     if not params:
         return None
@@ -792,6 +793,8 @@ def fitted_primary(eff: Mapping, params: Mapping[str, float]) -> float | None:
         return float(vals[0]) * float(eff.get("nominal", 1.0))
     if name == "actuator_gain":
         return float(vals[np.argmax(np.abs(vals - 1.0))])
+    if name == "external_disturbance":
+        return float(np.max(np.abs(vals)))
     return float(vals[np.argmax(np.abs(vals))])
 
 

@@ -240,6 +240,13 @@ def test_to_prediction_reads_the_diagnosis_json():
                             {"ground_friction[scale]": 0.5}) == pytest.approx(0.4)
     assert B.fitted_primary({"name": "backlash", "joint": "hinge", "gap": 0.03},
                             {"backlash[torque.gap]": 0.028, "backlash[torque.rotor_inertia]": 0.1}) == pytest.approx(0.028)
+    # a push's label is its peak |A|; the fitted pulses carry their signs (pendulum-36-004: -5.86 and
+    # +5.81 for pulses of -5.47 and +5.47 were scored as a 207 % error)
+    push = {"name": "external_disturbance", "joint": "hinge", "peak": 5.47,
+            "pulses": [{"amplitude": -5.47, "t0": 2.6, "width": 0.39}, {"amplitude": 5.47, "t0": 16.8, "width": 0.22}]}
+    fit = {"external_disturbance[pulse0.hinge]": -5.86, "external_disturbance[pulse0.t_center]": 2.8,
+           "external_disturbance[pulse0.width]": 0.07, "external_disturbance[pulse1.hinge]": 5.81}
+    assert B.fitted_primary(push, fit) == pytest.approx(5.86)
 
 
 def test_redecide_set_parses_decision_fields():
