@@ -160,7 +160,7 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   score names the answer (``evidence: "focused"``); the adequacy checks then use its focused
   residual ratio, and the stability check applies as to any answer. No coordinate above
   ``rho`` floors on the training split: no focused test. ``external_disturbance`` and pairs do
-  not enter. **On by default** (``focus_alpha = 0.005``) since the twenty-sixth session. It was
+  not enter. **On by default** (``focus_alpha = 0.005``) since ``ba6a910``. It was
   off from rc_car seed 7, where the test as first written named viscous damping in a gap-free case
   (rc_car-7-008: two coordinates 3.6 focused floors above the nominal, explained 61 %, p < 1e-4)
   and actuator gain for a Stribeck friction (rc_car-7-003). The per-coordinate floor counted the
