@@ -869,9 +869,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     # ---- significance and verdict (pure in the per-window held-out errors: re-derivable from files)
     box = prior_box(lay)
-    # corrected targets (numerics_correct) no longer carry the step's error: the focused floor is the noise's
-    focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims,
-                         numerics_dims if D_num is None else 0.0, train_gap_dims, ds.dims, cfg.focus_min_ratio)
+    focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims, numerics_dims, train_gap_dims,
+                         ds.dims, cfg.focus_min_ratio, numerics_corrected=cfg.numerics_correct)
     dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     t = time.time()
     b0 = dec["best"]
@@ -1143,13 +1142,15 @@ def focus_weights(train_gap_dims, floor_dims, min_ratio: float) -> np.ndarray:
     return np.where(np.isfinite(u), u, 0.0)
 
 
-def focus_inputs(ed0, count, floor_dims, numerics_dims, train_gap_dims, dims, min_ratio: float) -> dict:
+def focus_inputs(ed0, count, floor_dims, numerics_dims, train_gap_dims, dims, min_ratio: float, *,
+                 numerics_corrected: bool = False) -> dict:
     """The ``focus`` argument of :func:`decide`, from the nominal per-coordinate held-out errors
     ``ed0 [N, D]`` and counts ``[N, D]``: the per-coordinate floor is the noise floor plus the
-    nominal model's own discretization error (``numerics_dims``; 0 where not computed, and where
-    ``numerics_correct`` took it out of the targets), and the weights come from the training gap
-    (:func:`focus_weights`)."""
-    f = np.asarray(floor_dims, float) + np.asarray(numerics_dims, float)
+    nominal model's own discretization error (``numerics_dims``, 0 where not computed), and the
+    weights come from the training gap (:func:`focus_weights`). With ``numerics_corrected``
+    (``DiagnoseConfig.numerics_correct``) the targets no longer carry that error, so the floor is
+    the noise's alone."""
+    f = np.asarray(floor_dims, float) + (0.0 if numerics_corrected else np.asarray(numerics_dims, float))
     return {"ed0": np.asarray(ed0, float), "count": np.asarray(count, float), "dims": dims, "floor_dims": f,
             "u": focus_weights(train_gap_dims, f, min_ratio)}
 
@@ -1678,9 +1679,9 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     focus = None
     if all(k in z.files for k in ("ed_before", "ed_count", "floor_dims", "train_gap_dims")):
         focus = focus_inputs(z["ed_before"], z["ed_count"], z["floor_dims"],
-                             z["numerics_dims"] if ("numerics_dims" in z.files and not cfg.numerics_correct) else 0.0,
-                             z["train_gap_dims"],
-                             [str(d) for d in z["dims"]] if "dims" in z.files else None, cfg.focus_min_ratio)
+                             z["numerics_dims"] if "numerics_dims" in z.files else 0.0, z["train_gap_dims"],
+                             [str(d) for d in z["dims"]] if "dims" in z.files else None, cfg.focus_min_ratio,
+                             numerics_corrected=cfg.numerics_correct)
     singles = [r for r in fitted if "+" not in r["effect"]]
     pairs = [r for r in fitted if "+" in r["effect"]]
     for r in pairs:

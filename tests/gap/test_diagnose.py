@@ -94,7 +94,13 @@ def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path, 
     kw = dict(effects=("armature", "actuator_gain"), blackbox=False)
     D = importlib.import_module("ddc.gap.diagnose")
     real, seen = D.focus_inputs, []
-    monkeypatch.setattr(D, "focus_inputs", lambda *a: seen.append(np.asarray(a[3], float)) or real(*a))
+
+    def spy(*a, **k):  # what the focused floor adds to the noise floor
+        got = real(*a, **k)
+        seen.append(got["floor_dims"] - np.asarray(a[2], float))
+        return got
+
+    monkeypatch.setattr(D, "focus_inputs", spy)
     off, on = (diagnose(m, [log], _cfg(numerics_correct=c, **kw)) for c in (False, True))
     # the focused test's floor adds the step's error only where the targets still carry it
     assert len(seen) == 2 and seen[0].max() > 0 and not np.any(seen[1])
