@@ -21,10 +21,11 @@ for kv in ${GAP_DIAG_SET:-}; do DSET="$DSET --diagnose-set $kv"; done
 PROCS=${GAP_PROCS:-$(( ($(nproc) - CORE0) / CPP ))}
 mkdir -p "$ROOT"
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1
-for s in $SEEDS; do
-  python3 -m benchmarks.gap_benchmark --systems "$SYS" --seed "$s" --generate-only --out "$ROOT/seed$s" --no-progress ${DUR:+--duration "$DUR"} \
-    > "$ROOT/gen$s.log" 2>&1 || { echo "generation of seed $s failed"; tail -n 5 "$ROOT/gen$s.log"; exit 1; }
-done
+# the seeds' logs are generated side by side, one process per slot (a seed of arm cases takes ~14 s here)
+export SYS DUR ROOT
+printf '%s\n' $SEEDS | xargs -P "$PROCS" -I{} bash -c 'python3 -m benchmarks.gap_benchmark --systems "$SYS" --seed {} \
+    --generate-only --out "$ROOT/seed{}" --no-progress ${DUR:+--duration "$DUR"} > "$ROOT/gen{}.log" 2>&1 \
+    || { echo "generation of seed {} failed"; tail -n 5 "$ROOT/gen{}.log"; exit 255; }' || exit 1
 # one job per (seed, case), round-robin over seeds so that every seed advances together
 GAP_ONLY=${GAP_ONLY:-} python3 - "$ROOT" $SEEDS > "$ROOT/jobs.txt" <<'EOF' || exit 1
 import json, os, sys

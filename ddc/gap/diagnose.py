@@ -329,6 +329,7 @@ class DiagnoseConfig:
     progress: bool = True
     fit_workers: int = 0
     refine_starts: int = 3
+    backlash_scan: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -339,6 +340,8 @@ class DiagnoseConfig:
             raise ValueError(f"config.gradient={self.gradient!r}; expected 'jacfwd' or 'fd'")
         if not (isinstance(self.refine_starts, int) and self.refine_starts >= 1):
             raise ValueError(f"config.refine_starts={self.refine_starts!r} must be an int >= 1")
+        if not (isinstance(self.backlash_scan, int) and self.backlash_scan >= 0):
+            raise ValueError(f"config.backlash_scan={self.backlash_scan!r} must be an int >= 0 (0: no scan)")
         if not (isinstance(self.fit_workers, int) and self.fit_workers >= 0):
             raise ValueError(f"config.fit_workers={self.fit_workers!r} must be an int >= 0 (0: one per core)")
         if self.numerics_correct and not (isinstance(self.numerics_refine, int) and self.numerics_refine >= 2):
@@ -788,7 +791,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         def run():
             idx = _free_idx(lay, eff)
             fr = fit_candidate(plant, lay, eff, (eff,), idx, w_tr, ds.sig, fcfg,
-                               starts=initial_points(lay, eff, idx, scales), x0_noise=x0n, seed=cfg.seed)
+                               starts=initial_points(lay, eff, idx, scales, backlash_scan=cfg.backlash_scan),
+                               x0_noise=x0n, seed=cfg.seed)
             return (fr, *window_errors(plant, fr.theta, w_ho, ds.sig), {})
         return store.memo(eff, run)
 

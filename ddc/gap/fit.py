@@ -226,8 +226,23 @@ def signflip_pvalue(e_before, e_after, **kw) -> float:
     return float(maxt_pvalues(e_before, np.asarray(e_after, float)[None, :], **kw)[0][0])
 
 
-def initial_points(layout, effect: str, idx, scales: dict) -> list:
-    """Grid of starting points in ``s`` for one effect (the neutral point is always tried)."""
+#: rotor inertias of the backlash scan, fractions of its box (0.25, 0.5, 0.75: about 0.05, 0.1 and 0.15
+#: of the dof's inertia on the prior [0.001, 0.2])
+BACKLASH_SCAN_ROTORS = (0.25, 0.5, 0.75)
+
+
+def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int = 0) -> list:
+    """Grid of starting points in ``s`` for one effect (the neutral point is always tried).
+
+    ``backlash_scan`` (backlash only): also one actuator's gap at a time, the others closed, at
+    ``backlash_scan`` evenly spaced values in (0, 0.6] of its box, at each rotor of
+    :data:`BACKLASH_SCAN_ROTORS`: ``3 n backlash_scan`` more starts for ``n`` actuators. The
+    training cost is piecewise constant in a gap, with jumps where a window's impact changes
+    branch (arm-35-005: one window carries 9 of a cost of 11 and drops to 0.2 inside a funnel
+    0.005 rad wide), so its derivative is zero and the descent cannot move the gap; the starts
+    must land in the funnel. A start costs one prediction of the training windows (0.024 s on the
+    benchmark arm).
+    """
     lo, hi = layout.lo[idx], layout.hi[idx]
     neu = np.clip((layout.neutral[idx] - lo) / np.maximum(hi - lo, 1e-300), 0, 1)
     pts = [neu]
@@ -265,6 +280,16 @@ def initial_points(layout, effect: str, idx, scales: dict) -> list:
                 if fj is not None:
                     s[n:] = fj
                 pts.append(s)
+        if backlash_scan > 0:
+            closed = neu.copy()
+            closed[:n] = 0.0
+            for a in range(n):
+                for fj in BACKLASH_SCAN_ROTORS:
+                    for f in np.linspace(0.6, 0.0, int(backlash_scan), endpoint=False)[::-1]:
+                        s = closed.copy()
+                        s[a] = f
+                        s[n:] = fj
+                        pts.append(s)
     elif effect == "ground_friction":
         pts += [at(np.array([0.5])), at(np.array([2.0]))]
     return pts
