@@ -220,6 +220,11 @@ class DiagnoseConfig:
       ran: on it, 3 changed no answer at 1.16x the median wall time per case. The in-sample trial
       (arm backlash cases, 9/18 right at 1 and 11/18 at 3) is in
       ``benchmarks/results/gap_refine_starts_trial/``.
+    backlash_scan: extra backlash starts, one actuator's gap at a time on this many values in
+      (0, 0.6] of its box at three rotors (``ddc.gap.fit.initial_points``); 0 leaves them out (the
+      rule before). The default 30 was set after an in-sample rerun of the 20 single arm backlash
+      cases of seeds 20–36 (9/20 right before, 18/20 with it; ``benchmarks/results/gap_backlash_scan/``),
+      and is tested on fresh seeds by ``benchmarks/results/gap_benchmark_seed37/PROTOCOL.md``.
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
@@ -329,7 +334,7 @@ class DiagnoseConfig:
     progress: bool = True
     fit_workers: int = 0
     refine_starts: int = 3
-    backlash_scan: int = 0
+    backlash_scan: int = 30
     seed: int = 0
 
     def __post_init__(self):

@@ -235,8 +235,9 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
     """Grid of starting points in ``s`` for one effect (the neutral point is always tried).
 
     ``backlash_scan`` (backlash only): also one actuator's gap at a time, the others closed, at
-    ``backlash_scan`` evenly spaced values in (0, 0.6] of its box, at each rotor of
-    :data:`BACKLASH_SCAN_ROTORS`: ``3 n backlash_scan`` more starts for ``n`` actuators. The
+    ``k`` evenly spaced values in (0, 0.6] of its box, at each rotor of
+    :data:`BACKLASH_SCAN_ROTORS`: ``3 n k`` more starts for ``n`` actuators, with ``k =
+    backlash_scan`` for up to two actuators and ``max(1, 2 backlash_scan // n)`` beyond. The
     training cost is piecewise constant in a gap, with jumps where a window's impact changes
     branch (arm-35-005: one window carries 9 of a cost of 11 and drops to 0.2 inside a funnel
     0.005 rad wide), so its derivative is zero and the descent cannot move the gap; the starts
@@ -283,9 +284,11 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
         if backlash_scan > 0:
             closed = neu.copy()
             closed[:n] = 0.0
+            # at most what two actuators get: a quadruped's 12 would otherwise add 36 backlash_scan starts
+            k = max(1, int(backlash_scan) * 2 // max(n, 2))
             for a in range(n):
                 for fj in BACKLASH_SCAN_ROTORS:
-                    for f in np.linspace(0.6, 0.0, int(backlash_scan), endpoint=False)[::-1]:
+                    for f in np.linspace(0.6, 0.0, k, endpoint=False)[::-1]:
                         s = closed.copy()
                         s[a] = f
                         s[n:] = fj

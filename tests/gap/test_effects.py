@@ -308,3 +308,50 @@ def test_pulse_box_covers_pushes_on_unactuated_floating_base_dofs():
     # where the force scale is larger it still sets the box
     lay2 = build_layout(m, {**scales, "tau": np.full(nv, 50.0)}, [])
     np.testing.assert_allclose(lay2.hi[s.start:s.start + nv], 20 * 50.0)
+
+
+def test_backlash_scan_opens_one_gap_at_a_time():
+    """The backlash cost is piecewise constant in a gap (a window's impact changes branch at a
+    jump), so the descent cannot move a gap: ``backlash_scan`` adds one actuator's gap at a time,
+    the others closed, on a dense grid at each scan rotor; off (0), the starts are the grid's."""
+    from ddc.gap.fit import BACKLASH_SCAN_ROTORS, initial_points
+
+    m = mujoco.MjModel.from_xml_path(str(asset("planar_arm_2.xml")))
+    nv, nu = m.nv, m.nu
+    sc = {"tau": np.ones(nv), "vel": np.ones(nv), "Mdiag": np.ones(nv), "fmax": np.full(nu, 2.0), "dt": 0.01}
+    lay = build_layout(m, sc, [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)])
+    idx = lay.indices("backlash")
+    assert len(idx) == 2 * nu
+    base = np.array(initial_points(lay, "backlash", idx, sc))
+    k = 7
+    pts = np.array(initial_points(lay, "backlash", idx, sc, backlash_scan=k))
+    assert np.array_equal(pts[:len(base)], base)  # the grid comes first, unchanged
+    scan = pts[len(base):]
+    assert len(scan) == nu * len(BACKLASH_SCAN_ROTORS) * k
+    gaps, rotors = scan[:, :nu], scan[:, nu:]
+    assert np.all(np.sum(gaps > 0, axis=1) == 1)  # exactly one gap open
+    for a in range(nu):
+        mine = gaps[gaps[:, a] > 0]
+        assert sorted(set(np.round(mine[:, a], 12))) == pytest.approx(np.linspace(0.6 / k, 0.6, k))
+    assert np.all(rotors[:, :1] == rotors)  # both rotors alike, at the scan's values
+    assert sorted(set(rotors[:, 0])) == pytest.approx(sorted(BACKLASH_SCAN_ROTORS))
+    # other effects ignore the argument
+    idx_s = lay.indices("actuator_saturation")
+    assert np.array_equal(np.array(initial_points(lay, "actuator_saturation", idx_s, sc, backlash_scan=k)),
+                          np.array(initial_points(lay, "actuator_saturation", idx_s, sc)))
+
+
+def test_backlash_scan_is_capped_for_many_actuators():
+    """Beyond two actuators the scan thins out per actuator, so that a quadruped's twelve motors
+    get no more scan starts than the two-link arm (``3 · 2 · backlash_scan``)."""
+    from ddc.gap.fit import BACKLASH_SCAN_ROTORS, initial_points
+
+    class Lay:  # the few layout fields initial_points reads, for n actuators
+        def __init__(self, n):
+            self.lo, self.hi, self.neutral = np.zeros(2 * n), np.ones(2 * n), np.zeros(2 * n)
+
+    for n, k in ((1, 30), (2, 30), (3, 20), (12, 5), (100, 1)):
+        idx = np.arange(2 * n)
+        base = initial_points(Lay(n), "backlash", idx, {})
+        pts = initial_points(Lay(n), "backlash", idx, {}, backlash_scan=30)
+        assert len(pts) - len(base) == n * len(BACKLASH_SCAN_ROTORS) * k, n

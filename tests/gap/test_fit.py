@@ -414,6 +414,9 @@ def test_refine_starts_keeps_the_lowest_of_the_descents(tmp_path):
     with pytest.raises(ValueError, match="refine_starts"):
         from ddc.gap.diagnose import DiagnoseConfig
         DiagnoseConfig(refine_starts=0)
+    for bad in (-1, 2.5, None):
+        with pytest.raises(ValueError, match="backlash_scan"):
+            DiagnoseConfig(backlash_scan=bad)
 
 
 def test_a_singular_fit_reports_its_condition_without_a_numpy_warning():
