@@ -38,7 +38,9 @@ With ``A = JᵀJ`` and per-window score ``g_w = J_wᵀ r_w`` at the optimum, the
 the window-clustered sandwich :math:`A^{+} (\sum_w g_w g_w^\top) A^{+}` (robust to the strong
 correlation of open-loop errors inside a window and to heteroscedasticity; the plain
 :math:`\hat\sigma^2 A^{-1}` would be far too narrow), with the CR1 factor ``N/(N−p)`` for ``N``
-windows. 95 % intervals are ``θ ± t_{0.975, N−p} sd``. They cover sampling noise only, not a
+windows. Directions that the pseudo-inverse drops (eigenvalues of ``A`` at most 1e-12 of the
+largest: a ridge, where parameters act only through a combination) get the variance of a uniform
+over the box instead of zero (:func:`unidentified_covariance`). 95 % intervals are ``θ ± t_{0.975, N−p} sd``. They cover sampling noise only, not a
 model that is wrong in other ways. An
 identifiability warning is raised when ``cond(A) > 1e8``, when an interval is wider than half the
 prior box, or when a parameter has no effect on the prediction.
@@ -67,7 +69,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "window_errors_per_dim", "paired_pvalue",
-           "maxt_pvalues", "signflip_pvalue", "initial_points"]
+           "maxt_pvalues", "signflip_pvalue", "initial_points", "unidentified_covariance"]
 
 
 # the warning of a parameter whose Jacobian column is zero; diagnose() counts these out of the
@@ -298,6 +300,29 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
     return pts
 
 
+def unidentified_covariance(A, rcond: float = 1e-12) -> np.ndarray:
+    r"""Covariance ``[p, p]`` (box-normalized coordinates) of the directions the data do not determine.
+
+    The pseudo-inverse in the sandwich :math:`A^{+} G A^{+}` drops every eigendirection
+    :math:`v_k` of :math:`A = J^\top J` with :math:`\lambda_k \le` ``rcond`` :math:`\lambda_{max}`
+    and so reports *zero* variance along it, though nothing is known there. Each such direction
+    gets the variance of a uniform over the box instead, :math:`\sum_k v_k v_k^\top / 12`. A
+    parameter on a ridge then gets a box-wide sd (and the "weakly identifiable" warning), not a
+    falsely tight one. The arm's ``com_offset[link1.y]`` is such a ridge: in a horizontal plane the
+    link's COM acts only through its inertia about the hinge, :math:`m (x^2 + y^2)`, so
+    :math:`x` and :math:`y` trade along a circle; the sandwich gave it sd 2.7e-5 m, and its value
+    moved by 57 of those sds between the halves of the stability test (arm-36-018).
+    Zero columns (inert parameters) are null directions too; their sd is set to inf anyway.
+    """
+    A = np.asarray(A, float)
+    if A.size == 0:
+        return np.zeros_like(A)
+    ev, V = np.linalg.eigh(A)
+    null = ev <= rcond * max(float(ev.max()), 0.0)
+    Vn = V[:, null]
+    return Vn @ Vn.T / 12.0
+
+
 def simex_step_ok(cost: float, cost_new: float, g, A, d, *, factor: float = 2.0, slack: float = 1e-3):
     r"""Whether a correction step ``d`` [p] from a least-squares optimum is inside the region where the
     cost :math:`c = r^\top r` is locally quadratic: the rise :math:`c(s + d) - c(s)` is at most
@@ -476,6 +501,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         if nw < 2 * p + 2:  # too few clusters for the sandwich: classical GN covariance
             dof = max(r.size - p, 1)
             cov = float(r @ r) / dof * Ainv
+        cov = cov + unidentified_covariance(A)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * width
         if simex is not None:  # the correction's own Monte-Carlo error and half its size as model doubt
             sd = np.sqrt(sd ** 2 + simex["sd"] ** 2 + (0.5 * simex["bias"]) ** 2)

@@ -389,6 +389,35 @@ def test_a_parameter_without_effect_is_marked_inert():
     assert np.all(np.isfinite(fr.sd[:2]))
 
 
+def test_a_ridge_gets_a_box_wide_sd_not_a_tight_one():
+    """th0 and th1 enter only through their sum: the data fix th0 + th1 and say nothing about
+    th0 - th1. The pseudo-inverse sandwich alone reports zero variance along that direction (so
+    a tight sd for both); the box's variance is put there instead."""
+    from ddc.gap.fit import unidentified_covariance
+
+    plant, lay, w, sig = _linear_problem(0.0, [0.3, 0.1, 0.7])
+    X = np.array(w.X)
+    X[..., 1] = X[..., 0]
+    w = w._replace(X=X)
+    rng = np.random.default_rng(1)
+    w = w._replace(y=plant.predict(np.array([0.3, 0.1, 0.7]), w)[0] + 0.05 * rng.standard_normal(w.y.shape))
+    fr = fit_candidate(plant, lay, "lin", ("lin",), np.arange(lay.P), w, sig, FitConfig(gradient="jacfwd"))
+    assert not fr.inert.any()  # no zero column: a ridge, not an inert parameter
+    width = lay.hi - lay.lo
+    # loading 1/2 on the unidentified direction, box variance 1/12: sd = sqrt(1/24) of the box width
+    assert fr.sd[0] == pytest.approx(np.sqrt(1 / 24) * width[0], rel=1e-3)
+    assert fr.sd[1] == pytest.approx(fr.sd[0], rel=1e-6)
+    assert fr.sd[2] < 0.02 * width[2]  # the identified parameter keeps its tight sd
+    assert any("trade off" in m for m in fr.warnings), fr.warnings
+    # the sum is still well determined by the fit
+    assert fr.theta[0] + fr.theta[1] == pytest.approx(0.4, abs=0.02)
+    # the added covariance spans the null space exactly
+    A = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
+    np.testing.assert_allclose(unidentified_covariance(A), np.array([[1, -1, 0], [-1, 1, 0], [0, 0, 0]]) / 24,
+                               atol=1e-12)
+    assert not unidentified_covariance(np.diag([1.0, 1e-6])).any()  # ill-conditioned is not unidentified
+
+
 def test_refine_starts_keeps_the_lowest_of_the_descents(tmp_path):
     """refine_starts = k descends from the k starts of lowest initial cost and keeps the lowest
     final cost: with one iteration per descent (so the starts end apart) the result is the best of
