@@ -41,6 +41,9 @@ def _add_diagnose(sub):
     p.add_argument("--refine-starts", type=int, default=None, metavar="K",
                    help="descend from the K best starts of each multi-start candidate (default 3; 1 took "
                         "1/1.5 of the time on an RC-car log)")
+    p.add_argument("--backlash-scan", type=int, default=None, metavar="K",
+                   help="backlash starts: each actuator's gap alone at K values, at three rotors (default 30; "
+                        "0 leaves them out)")
     p.add_argument("--numerics-correct", action="store_true",
                    help="take the model timestep's own error (the model at its step against the model at a "
                         "quarter of it, from the logged starts and controls) out of the fitted targets")
@@ -72,6 +75,8 @@ def run_diagnose(args) -> int:
         kw["gradient"] = args.gradient
     if args.refine_starts is not None:
         kw["refine_starts"] = args.refine_starts
+    if args.backlash_scan is not None:
+        kw["backlash_scan"] = args.backlash_scan
     if args.numerics_correct:
         kw["numerics_correct"] = True
     try:  # a bad option value (DiagnoseConfig's ValueError) is reported like a bad log

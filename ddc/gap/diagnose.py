@@ -224,7 +224,9 @@ class DiagnoseConfig:
       (0, 0.6] of its box at three rotors (``ddc.gap.fit.initial_points``); 0 leaves them out (the
       rule before). The default 30 was set after an in-sample rerun of the 20 single arm backlash
       cases of seeds 20–36 (9/20 right before, 18/20 with it; ``benchmarks/results/gap_backlash_scan/``),
-      and is tested on fresh seeds by ``benchmarks/results/gap_benchmark_seed37/PROTOCOL.md``.
+      and was tested on fresh seeds 37 and 38 by ``benchmarks/results/gap_benchmark_seed37/PROTOCOL.md``
+      (33/36 and 35/36 right; with the scan off, 32/36 and 35/36). Its cost on the car and the
+      quadruped (180 starts each) is not measured; ``backlash_scan=0`` leaves it out.
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).

@@ -242,8 +242,9 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
     backlash_scan`` for up to two actuators and ``max(1, 2 backlash_scan // n)`` beyond. The
     training cost is piecewise constant in a gap, with jumps where a window's impact changes
     branch (arm-35-005: one window carries 9 of a cost of 11 and drops to 0.2 inside a funnel
-    0.005 rad wide), so its derivative is zero and the descent cannot move the gap; the starts
-    must land in the funnel. A start costs one prediction of the training windows (0.024 s on the
+    about 0.008 rad wide, whose place moves with the rotor inertia), so its derivative is zero and
+    the descent cannot move the gap; the starts must land in the funnel
+    (``benchmarks/results/gap_backlash_scan/``). A start costs one prediction of the training windows (0.024 s on the
     benchmark arm).
     """
     lo, hi = layout.lo[idx], layout.hi[idx]
@@ -307,8 +308,8 @@ def unidentified_covariance(A, rcond: float = 1e-12) -> np.ndarray:
     :math:`v_k` of :math:`A = J^\top J` with :math:`\lambda_k \le` ``rcond`` :math:`\lambda_{max}`
     and so reports *zero* variance along it, though nothing is known there. Each such direction
     gets the variance of a uniform over the box instead, :math:`\sum_k v_k v_k^\top / 12`. A
-    parameter on a ridge then gets a box-wide sd (and the "weakly identifiable" warning), not a
-    falsely tight one. The arm's ``com_offset[link1.y]`` is such a ridge: in a horizontal plane the
+    parameter that lies mostly along such a direction then gets a box-wide sd (and the "weakly
+    identifiable" warning), not a falsely tight one. The arm's ``com_offset[link1.y]`` is such a ridge: in a horizontal plane the
     link's COM acts only through its inertia about the hinge, :math:`m (x^2 + y^2)`, so
     :math:`x` and :math:`y` trade along a circle; the sandwich gave it sd 2.7e-5 m, and its value
     moved by 57 of those sds between the halves of the stability test (arm-36-018).

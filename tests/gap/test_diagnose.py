@@ -340,7 +340,7 @@ def test_cli_writes_json_and_html(tmp_path):
     assert main(argv + ["--fresh"]) == 0
     assert json.loads((out / "diagnosis.json").read_text())["timing"]["fits_resumed"] == 0
     # --refine-starts reaches the config (3 by default); another value is another fingerprint: no resume
-    assert data["config"]["refine_starts"] == 3
+    assert data["config"]["refine_starts"] == 3 and data["config"]["backlash_scan"] == 30
     assert main(argv + ["--refine-starts", "1"]) == 0
     one = json.loads((out / "diagnosis.json").read_text())
     assert one["config"]["refine_starts"] == 1 and one["timing"]["fits_resumed"] == 0
@@ -387,6 +387,10 @@ def test_cli_reports_bad_option_values(tmp_path, capsys):
     rc = main(["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet",
                "--refine-starts", "0"])
     assert rc == 2 and "refine_starts=0" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    rc = main(["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet",
+               "--backlash-scan", "-1"])
+    assert rc == 2 and "backlash_scan=-1" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
