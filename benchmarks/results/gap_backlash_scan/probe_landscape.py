@@ -1,4 +1,9 @@
-"""Backlash gap landscape on one case: cost along each gap at a fixed rotor, jacfwd column vs central differences."""
+"""Backlash gap landscape on one case, from the training windows of its diagnosis (backlash alone, no black box).
+Usage: python probe_landscape.py SEED_ROOT CASE_ID [coarse|fine]
+  coarse (default): cost along each gap at the neutral and a mid rotor, and the jacfwd derivative of the cost
+    against central differences of several widths (landscape_arm-35-005.txt);
+  fine: joint2's gap from 0.22 to 0.355 of its box at rotors 0.4, 0.5 and 0.6, with the three windows that
+    carry the most cost (fine_arm-35-005.txt)."""
 import json, sys, time, importlib
 import numpy as np
 from pathlib import Path
@@ -7,6 +12,7 @@ from ddc.gap.benchmark import resolve_asset_path
 F = importlib.import_module("ddc.gap.fit")
 D = importlib.import_module("ddc.gap.diagnose")
 root, cid = Path(sys.argv[1]), sys.argv[2]
+mode = sys.argv[3] if len(sys.argv) > 3 else 'coarse'
 case = json.load(open(root / 'cases' / cid / 'case.json'))
 model = resolve_asset_path(case['model'])
 logs = [gap.load_log(str(root / 'cases' / cid / p), model=model, mapping=case.get('mapping') or None) for p in case['logs']]
@@ -21,9 +27,24 @@ def patched(plant, layout, name, effects, idx, w, sig, cfg, **kw):
     names = [layout.names[i] for i in idx]
     width = layout.hi[idx] - layout.lo[idx]
     print('names', names, 'lo', layout.lo[idx], 'hi', layout.hi[idx], 'fit s', fr.s, 'theta', fr.theta[idx], 'cost', fr.cost, flush=True)
+    neu = np.clip((base[idx]-layout.lo[idx])/width, 0, 1)
+    if mode == 'fine':
+        print('neutral s', neu, 'n windows', w.n, flush=True)
+        def percost(s):
+            r = F._residuals(plant, F._to_theta(layout, idx, base, s), w, sig); return (r*r).sum(axis=(1,2))
+        t=time.time()
+        for rot in (0.4, 0.5, 0.6):
+            rows = []
+            for g in np.arange(0.22, 0.36, 0.005):
+                s = neu.copy(); s[n:] = rot; s[1] = g
+                pc = percost(s)
+                top = np.argsort(-pc)[:3]
+                rows.append(f'{g:.3f}:{pc.sum():.2f}[' + ','.join(f'{i}:{pc[i]:.1f}' for i in top) + ']')
+            print('rot', rot, ' '.join(rows), flush=True)
+        print('eval time per cost', (time.time()-t)/84, flush=True)
+        return fr
     def cost(s):
         r = F._residuals(plant, F._to_theta(layout, idx, base, s), w, sig); return float(np.sum(r*r))
-    neu = np.clip((base[idx]-layout.lo[idx])/width, 0, 1)
     a_vec = base.copy(); a_vec[idx] = layout.lo[idx]
     Cmat = np.zeros((layout.P, p)); Cmat[idx, np.arange(p)] = width
     for rot in (None, 0.5):
