@@ -942,7 +942,11 @@ COUNT_KEYS = ("single", "top1", "none", "fa_none", "nil", "fa_nil")
 ALIASES = {
     "pendulum": [("actuator_gain", None, "body_mass", None), ("body_mass", None, "actuator_gain", None)],
     "cartpole": [("armature", "slider", "body_mass", "[cart]")],
-    "arm": [("armature", "joint1", "body_mass", "[link1]")],
+    # in the arm's horizontal plane link 1 acts on the dynamics only through its inertia about joint 1
+    # (its COM and payload feed no coupling term), so a payload or a COM offset there that adds inertia
+    # is a joint-1 armature (arm-38-005: a 0.082 m link-1 offset answered armature at the truth's shrink)
+    "arm": [("armature", "joint1", "body_mass", "[link1]"), ("com_offset", "link1", "armature", "[joint1]"),
+            ("armature", "joint1", "com_offset", "[link1.")],
 }
 
 

@@ -82,6 +82,16 @@ def test_alias_aware_top1_only_for_exact_aliases():
     cart = B.Prediction(["body_mass"], "explained", fitted={"body_mass": {"body_mass[cart]": 0.5, "body_mass[pole]": 0.01}})
     pole = B.Prediction(["body_mass"], "explained", fitted={"body_mass": {"body_mass[cart]": 0.0, "body_mass[pole]": 0.1}})
     assert B.alias_ok("cartpole", arm, cart) and not B.alias_ok("cartpole", arm, pole)
+    # the horizontal arm's link 1 acts only through its inertia about joint 1
+    com1 = {"name": "com_offset", "body": "link1", "offset": [0.05, -0.05, 0.03]}
+    com2 = dict(com1, body="link2")
+    a1 = B.Prediction(["armature"], "explained", fitted={"armature": {"armature[joint1]": 0.02, "armature[joint2]": 0.0}})
+    a2 = B.Prediction(["armature"], "explained", fitted={"armature": {"armature[joint1]": 0.0, "armature[joint2]": 0.02}})
+    assert B.alias_ok("arm", com1, a1) and not B.alias_ok("arm", com1, a2) and not B.alias_ok("arm", com2, a1)
+    c1 = B.Prediction(["com_offset"], "explained", fitted={"com_offset": {"com_offset[link1.x]": 0.05,
+                                                                          "com_offset[link2.x]": 0.001}})
+    assert B.alias_ok("arm", {"name": "armature", "joint": "joint1", "armature": 0.01}, c1)
+    assert not B.alias_ok("arm", {"name": "armature", "joint": "joint2", "armature": 0.01}, c1)
 
 
 def test_plan_is_deterministic_and_covers_kinds():
