@@ -38,10 +38,10 @@ With ``A = JᵀJ`` and per-window score ``g_w = J_wᵀ r_w`` at the optimum, the
 the window-clustered sandwich :math:`A^{+} (\sum_w g_w g_w^\top) A^{+}` (robust to the strong
 correlation of open-loop errors inside a window and to heteroscedasticity; the plain
 :math:`\hat\sigma^2 A^{-1}` would be far too narrow), with the CR1 factor ``N/(N−p)`` for ``N``
-windows. Directions that the pseudo-inverse drops (eigenvalues of ``A`` at most 1e-12 of the
-largest: a ridge, where parameters act only through a combination) get the variance of a uniform
-over the box instead of zero (:func:`unidentified_covariance`). 95 % intervals are ``θ ± t_{0.975, N−p} sd``. They cover sampling noise only, not a
-model that is wrong in other ways. An
+windows. Directions that the pseudo-inverse drops (eigenvalues of ``A`` at most ``PINV_RCOND`` =
+1e-12 of the largest: a ridge, where parameters act only through a combination) get the variance
+of a uniform over the box instead of zero (:func:`unidentified_covariance`). 95 % intervals are
+``θ ± t_{0.975, N−p} sd``. They cover sampling noise only, not a model that is wrong in other ways. An
 identifiability warning is raised when ``cond(A) > 1e8``, when an interval is wider than half the
 prior box, or when a parameter has no effect on the prediction.
 
@@ -71,6 +71,10 @@ import numpy as np
 __all__ = ["FitConfig", "FitResult", "fit_candidate", "window_errors", "window_errors_per_dim", "paired_pvalue",
            "maxt_pvalues", "signflip_pvalue", "initial_points", "unidentified_covariance"]
 
+
+# the pseudo-inverse cutoff of the covariance (relative to the largest eigenvalue of JᵀJ): the directions it
+# drops are the ones unidentified_covariance gives the box's variance, so the two must use the same value
+PINV_RCOND = 1e-12
 
 # the warning of a parameter whose Jacobian column is zero; diagnose() counts these out of the
 # complexity penalty, also in diagnoses written before FitResult.inert was stored
@@ -244,8 +248,8 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
     branch (arm-35-005: one window carries 9 of a cost of 11 and drops to 0.2 inside a funnel
     about 0.008 rad wide, whose place moves with the rotor inertia), so its derivative is zero and
     the descent cannot move the gap; the starts must land in the funnel
-    (``benchmarks/results/gap_backlash_scan/``). A start costs one prediction of the training windows (0.024 s on the
-    benchmark arm).
+    (``benchmarks/results/gap_backlash_scan/``). A start costs one prediction of the training
+    windows (0.024 s on the benchmark arm).
     """
     lo, hi = layout.lo[idx], layout.hi[idx]
     neu = np.clip((layout.neutral[idx] - lo) / np.maximum(hi - lo, 1e-300), 0, 1)
@@ -301,7 +305,7 @@ def initial_points(layout, effect: str, idx, scales: dict, *, backlash_scan: int
     return pts
 
 
-def unidentified_covariance(A, rcond: float = 1e-12) -> np.ndarray:
+def unidentified_covariance(A, rcond: float = PINV_RCOND) -> np.ndarray:
     r"""Covariance ``[p, p]`` (box-normalized coordinates) of the directions the data do not determine.
 
     The pseudo-inverse in the sandwich :math:`A^{+} G A^{+}` drops every eigendirection
@@ -309,9 +313,9 @@ def unidentified_covariance(A, rcond: float = 1e-12) -> np.ndarray:
     and so reports *zero* variance along it, though nothing is known there. Each such direction
     gets the variance of a uniform over the box instead, :math:`\sum_k v_k v_k^\top / 12`. A
     parameter that lies mostly along such a direction then gets a box-wide sd (and the "weakly
-    identifiable" warning), not a falsely tight one. The arm's ``com_offset[link1.y]`` is such a ridge: in a horizontal plane the
-    link's COM acts only through its inertia about the hinge, :math:`m (x^2 + y^2)`, so
-    :math:`x` and :math:`y` trade along a circle; the sandwich gave it sd 2.7e-5 m, and its value
+    identifiable" warning), not a falsely tight one. The arm's ``com_offset[link1.y]`` is such a
+    ridge: in the arm's horizontal plane link 1's COM acts only through its inertia about joint 1,
+    :math:`m (x^2 + y^2)`, so :math:`x` and :math:`y` trade along a circle; the sandwich gave it sd 2.7e-5 m, and its value
     moved by 57 of those sds between the halves of the stability test (arm-36-018).
     Zero columns (inert parameters) are null directions too; their sd is set to inf anyway.
     """
@@ -495,14 +499,14 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
         # Python floats: a singular JᵀJ (eigenvalue <= 0) divides by 1e-300 and gives inf, where a
         # NumPy scalar would warn "overflow encountered in scalar divide"
         cond = float(ev.max()) / max(float(ev.min()), 1e-300) if ev.size and ev.max() > 0 else math.inf
-        Ainv = np.linalg.pinv(A, rcond=1e-12)
+        Ainv = np.linalg.pinv(A, rcond=PINV_RCOND)
         nw = int(np.sum(w.weight > 0))
         # CR1 small-sample factor N/(N-p) for the window-clustered sandwich
         cov = Ainv @ (gw.T @ gw) @ Ainv * (nw / max(nw - p, 1))
         if nw < 2 * p + 2:  # too few clusters for the sandwich: classical GN covariance
             dof = max(r.size - p, 1)
             cov = float(r @ r) / dof * Ainv
-        cov = cov + unidentified_covariance(A)
+        cov = cov + unidentified_covariance(A, PINV_RCOND)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * width
         if simex is not None:  # the correction's own Monte-Carlo error and half its size as model doubt
             sd = np.sqrt(sd ** 2 + simex["sd"] ** 2 + (0.5 * simex["bias"]) ** 2)
