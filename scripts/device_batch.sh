@@ -8,7 +8,8 @@
 # bash scripts/device_tree.sh slim (wheels plus tree must fit the 64 MiB carry limit; `restore` after).
 # Usage on the device machine (carry .whl):
 #   DEADLINE_S=560 GAP_SYSTEMS=rc_car GAP_SEEDS=7 GAP_DURATION=30 bash scripts/device_batch.sh car30
-#   TIMING=0 leaves the GPU out (all cores run cases); GPU_SYSTEMS as in device_gap_timing.sh (rc_car).
+#   TIMING=0 leaves the GPU out (all cores run cases); GPU_SYSTEMS as in device_gap_timing.sh (rc_car);
+#   GAP_CPP=2 gives each case two cores (half as many processes).
 # A case killed at the deadline keeps its finished fits (cases/<id>/diagnosis/fits_checkpoint.npz): a
 # later call resumes it, on a fresh machine too if .gapruns/<name> (cases_<name>.tgz unpacked here) is
 # carried; the logs, left out of the tarball, are regenerated (byte-identical).
@@ -26,7 +27,7 @@ if [ "${TIMING:-1}" = 1 ]; then
 fi
 ROOT=.gapruns/$NAME
 mkdir -p $ROOT
-GAP_CORE0=$c0 GAP_PROCS=$(( $(nproc) - c0 )) timeout $(( end - SECONDS - 25 )) bash scripts/gap_cases.sh $ROOT \
+GAP_CORE0=$c0 GAP_PROCS=$(( ($(nproc) - c0) / ${GAP_CPP:-1} )) timeout $(( end - SECONDS - 25 )) bash scripts/gap_cases.sh $ROOT \
   > $OUT/cases_driver_$NAME.log 2>&1
 wait
 tar czf $OUT/cases_$NAME.tgz --exclude=log.npz -C $ROOT .
