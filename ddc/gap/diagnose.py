@@ -225,8 +225,10 @@ class DiagnoseConfig:
       rule before). The default 30 was set after an in-sample rerun of the 20 single arm backlash
       cases of seeds 20–36 (9/20 right before, 18/20 with it; ``benchmarks/results/gap_backlash_scan/``),
       and was tested on fresh seeds 37 and 38 by ``benchmarks/results/gap_benchmark_seed37/PROTOCOL.md``
-      (33/36 and 35/36 right; with the scan off, 32/36 and 35/36). Its cost on the car and the
-      quadruped (180 starts each) is not measured; ``backlash_scan=0`` leaves it out.
+      (33/36 and 35/36 right; with the scan off, 32/36 and 35/36). On one 60 s car log the backlash
+      fit took 0.90x as long with it (its best start then needed one descent step instead of seven;
+      ``benchmarks/results/gap_timing_backlash_scan/``); on the quadruped (also 180 starts) it is not
+      measured. ``backlash_scan=0`` leaves it out.
     simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
