@@ -898,6 +898,12 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                 b0["stability_position"] = st
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
+    if D_num is None:  # with the step's error taken out of the targets, a drift cannot be that error
+        b_st = dec["best"]
+        hint = numerics_drift_hint(b_st, cfg, box, big,
+                                   {n: param_joints(m, n) for n in (b_st or {}).get("params", {})})
+        if hint:
+            notes.append(hint)
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
                                                                        "n_pairs", "n_family"))
     bb_shrink = bb["shrink"] if bb else float("nan")
@@ -1442,6 +1448,51 @@ def indistinguishable(best: dict, others, cfg: DiagnoseConfig) -> list:
 def _drifted(r: dict) -> str | None:
     """The first stability record of ``r`` (speed, then position) that drifts, else None."""
     return next((k for k in ("stability", "stability_position") if r.get(k) and r[k].get("drift")), None)
+
+
+def numerics_drift_hint(r: dict | None, cfg: DiagnoseConfig, box: dict | None, flagged: Sequence[str],
+                        joints_of: dict) -> str | None:
+    """A note for a drift that may be the model's own timestep rather than a missing law.
+
+    ``r``: the answer's candidate entry (with its stability records); ``flagged``: the coordinates
+    (``"qpos:<joint>"``, ``"qvel:<joint>"``) where ``where["numerics"]`` exceeds the noise floor;
+    ``joints_of``: parameter name -> the joints it acts on directly. When the parameter that
+    dominates the drift (the largest whitened difference, as in the reason) acts on a flagged
+    joint, the step's error, which grows with speed, can make the halves differ (rc_car-34-005 at
+    60 s: a drive gain fitted to 1.272 of 1.283, "unexplained" by the steering servos' gains,
+    which absorb the 5 ms step's error). The decision is not changed; the note says what to try.
+    """
+    key = _drifted(r) if r else None
+    if key is None:
+        return None
+    st = r[key]
+    name = st["names"][int(_whitened(st, box, cfg.bound_tol, cfg.stability_edge_sd)["dominant"])]
+    joints = list(joints_of.get(name, ()))
+    hit = [d for d in flagged if d.split(":", 1)[-1] in joints]
+    if not hit:
+        return None
+    return (f"the drift of {r['effect']} is largest in {name}, which acts on {', '.join(joints)}, where the nominal "
+            f"model's own timestep moves the predictions by more than the noise floor ({', '.join(hit)}): the "
+            f"drift may be the step's error, not a missing law; diagnose again with numerics_correct=True "
+            f"(--numerics-correct) or a smaller timestep")
+
+
+def param_joints(m: mujoco.MjModel, name: str) -> list[str]:
+    """The joints a parameter ``"effect[target]"`` acts on directly: the target joint, or the joint an
+    actuator target drives (``"backlash[elbow_motor.gap]"`` -> the elbow's); empty for bodies and
+    global parameters."""
+    if "[" not in name:
+        return []
+    target = name[name.index("[") + 1:name.rindex("]")]
+    for cand in (target, target.rsplit(".", 1)[0]):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, cand)
+        if j >= 0:
+            return [cand]
+        a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, cand)
+        if a >= 0:
+            ja = actuator_joint(m, a)
+            return [] if ja is None else [_name(m, mujoco.mjtObj.mjOBJ_JOINT, ja, "joint")]
+    return []
 
 
 def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:

@@ -6,10 +6,12 @@ threshold; no model is fitted, so every branch is checked in milliseconds.
 import dataclasses
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
-from ddc.gap.diagnose import DiagnoseConfig, _whitened, decide, drifts, far_bound, residual_ratio
+from ddc.gap.diagnose import (DiagnoseConfig, _whitened, decide, drifts, far_bound, numerics_drift_hint,
+                               param_joints, residual_ratio)
 
 FLOOR = 1.0
 N = 20  # held-out windows: 2^-20 is far below any alpha, so a window-wise improvement is significant
@@ -184,6 +186,46 @@ def test_drift_is_judged_on_the_whitened_norm():
     # records written before the sds were stored fall back on z = |slow - fast| / s
     old = {k: v for k, v in drift.items() if k not in ("sd_slow", "sd_fast")}
     assert _whitened(old)["chi2"] == pytest.approx(32.0)
+
+
+def test_a_drift_in_a_parameter_on_a_numerically_blurred_joint_gets_a_hint():
+    """rc_car-34-005 at 60 s: the drive gain is fitted right, but the steering servos' gains, which
+    absorb the 5 ms step's error, differ between the speed halves. The note points at the step;
+    it stays silent when the dominant parameter acts elsewhere, when no coordinate is flagged,
+    and when nothing drifts."""
+    cfg = DiagnoseConfig()
+    names = ["actuator_gain[drive]", "actuator_gain[servo]"]
+    joints_of = {"actuator_gain[drive]": ["spin"], "actuator_gain[servo]": ["steer"]}
+
+    def cand(slow, fast):
+        st = dict(_record(slow, fast, [0.06, 0.005], [0.07, 0.003]), names=names, drift=True)
+        return {"effect": "actuator_gain", "params": dict(zip(names, fast)), "stability": st}
+
+    servo = cand([1.27, 0.971], [1.27, 0.954])  # the servo's gain moves by 2.9 sd, the drive's not at all
+    hint = numerics_drift_hint(servo, cfg, None, ["qpos:steer_other", "qpos:steer"], joints_of)
+    assert "actuator_gain[servo]" in hint and "qpos:steer" in hint and "qpos:steer_other" not in hint
+    assert "numerics_correct=True" in hint
+    assert numerics_drift_hint(servo, cfg, None, ["qvel:spin"], joints_of) is None
+    assert numerics_drift_hint(servo, cfg, None, [], joints_of) is None
+    drive = cand([0.9, 0.96], [1.4, 0.96])  # the drive's gain drifts, the servo's agrees
+    assert numerics_drift_hint(drive, cfg, None, ["qpos:steer"], joints_of) is None
+    assert "spin" in numerics_drift_hint(drive, cfg, None, ["qvel:spin"], joints_of)
+    servo["stability"]["drift"] = False
+    assert numerics_drift_hint(servo, cfg, None, ["qpos:steer"], joints_of) is None
+    assert numerics_drift_hint(None, cfg, None, ["qpos:steer"], joints_of) is None
+
+
+def test_param_joints_follows_joint_and_actuator_targets():
+    m = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body name="pole"><joint name="hinge"/>
+      <geom size="0.1" mass="1"/></body></worldbody>
+      <actuator><motor name="motor" joint="hinge"/></actuator></mujoco>""")
+    assert param_joints(m, "joint_viscous_damping[hinge]") == ["hinge"]
+    assert param_joints(m, "actuator_gain[motor]") == ["hinge"]
+    assert param_joints(m, "backlash[motor.gap]") == ["hinge"]
+    assert param_joints(m, "body_mass[pole]") == []
+    assert param_joints(m, "com_offset[pole.x]") == []
+    assert param_joints(m, "ground_friction[scale]") == []
+    assert param_joints(m, "actuator_delay") == []
 
 
 def test_drift_decides_by_default_and_cautions_on_request():
