@@ -898,7 +898,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                 b0["stability_position"] = st
         dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
     timing["stability_s"] = time.time() - t
-    if D_num is None:  # with the step's error taken out of the targets, a drift cannot be that error
+    if D_num is None:  # with numerics_correct the note's advice is already taken (the step's error, to first order)
         b_st = dec["best"]
         hint = numerics_drift_hint(b_st, cfg, box, big,
                                    {n: param_joints(m, n) for n in (b_st or {}).get("params", {})})
