@@ -900,8 +900,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     timing["stability_s"] = time.time() - t
     if D_num is None:  # with numerics_correct the note's advice is already taken (the step's error, to first order)
         b_st = dec["best"]
-        hint = numerics_drift_hint(b_st, cfg, box, big,
-                                   {n: param_joints(m, n) for n in (b_st or {}).get("params", {})})
+        hint = numerics_drift_hint(b_st, cfg, box, big, param_joints(m, (b_st or {}).get("params", {})))
         if hint:
             notes.append(hint)
     best_effect, reason, best, n_tests, n_pairs, n_fam = (dec[k] for k in ("best_effect", "reason", "best", "n_tests",
@@ -1477,22 +1476,26 @@ def numerics_drift_hint(r: dict | None, cfg: DiagnoseConfig, box: dict | None, f
             f"(--numerics-correct) or a smaller timestep")
 
 
-def param_joints(m: mujoco.MjModel, name: str) -> list[str]:
-    """The joints a parameter ``"effect[target]"`` acts on directly: the target joint, or the joint an
-    actuator target drives (``"backlash[elbow_motor.gap]"`` -> the elbow's); empty for bodies and
+def param_joints(m: mujoco.MjModel, names) -> dict:
+    """``{name: [joint]}``: the named joint each parameter ``"effect[target]"`` acts on directly, the
+    target joint or the joint an actuator target drives (``"backlash[elbow_motor.gap]"`` -> the
+    elbow's, by :func:`actuator_joint_names`, as the position split maps them); ``[]`` for bodies and
     global parameters."""
-    if "[" not in name:
-        return []
-    target = name[name.index("[") + 1:name.rindex("]")]
-    for cand in (target, target.rsplit(".", 1)[0]):
-        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, cand)
-        if j >= 0:
-            return [cand]
-        a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, cand)
-        if a >= 0:
-            ja = actuator_joint(m, a)
-            return [] if ja is None else [_name(m, mujoco.mjtObj.mjOBJ_JOINT, ja, "joint")]
-    return []
+    act_joint = actuator_joint_names(m)
+    out = {}
+    for name in names:
+        out[name] = []
+        if "[" not in name:
+            continue
+        target = name[name.index("[") + 1:name.rindex("]")]
+        for cand in (target, target.rsplit(".", 1)[0]):
+            if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, cand) >= 0:
+                out[name] = [cand]
+                break
+            if cand in act_joint:
+                out[name] = [act_joint[cand]]
+                break
+    return out
 
 
 def _drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
@@ -1621,6 +1624,19 @@ def window_speeds(y, mask, dims, sig, weights: dict | None = None) -> np.ndarray
 POSITION_SPLIT_EFFECTS = PER_DOF_EFFECTS + ("actuator_gain", "actuator_bias", "sensor_bias")
 
 
+def actuator_joint_names(mj) -> dict:
+    """``{actuator: joint}`` for the actuators that drive a named joint, the actuators by the names
+    the layout gives them (``effects._name``: ``"actuator<i>"`` when unnamed); a log can only
+    measure a named joint."""
+    out = {}
+    for a in range(mj.nu):
+        j = actuator_joint(mj, a)
+        jn = None if j is None else mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if jn is not None:
+            out[_name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")] = jn
+    return out
+
+
 def position_weights(lay, fr: FitResult, dims, mj) -> dict:
     r"""Weights of the measured position channels in the position split of ``fr``'s effect.
 
@@ -1631,14 +1647,7 @@ def position_weights(lay, fr: FitResult, dims, mj) -> dict:
     empty when no member is such an effect, for actuators without a joint transmission, or when no
     carrying joint's position is measured.
     """
-    # actuators by the names the layout gives them (effects._name: "actuator<i>" when unnamed);
-    # a log can only measure a named joint
-    act_joint = {}
-    for a in range(mj.nu):
-        j = actuator_joint(mj, a)
-        jn = None if j is None else mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if jn is not None:
-            act_joint[_name(mj, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")] = jn
+    act_joint = actuator_joint_names(mj)
 
     def by_actuator(act):
         return f"qpos:{act_joint[act]}" if act in act_joint else None

@@ -218,14 +218,15 @@ def test_a_drift_in_a_parameter_on_a_numerically_blurred_joint_gets_a_hint():
 def test_param_joints_follows_joint_and_actuator_targets():
     m = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body name="pole"><joint name="hinge"/>
       <geom size="0.1" mass="1"/></body></worldbody>
-      <actuator><motor name="motor" joint="hinge"/></actuator></mujoco>""")
-    assert param_joints(m, "joint_viscous_damping[hinge]") == ["hinge"]
-    assert param_joints(m, "actuator_gain[motor]") == ["hinge"]
-    assert param_joints(m, "backlash[motor.gap]") == ["hinge"]
-    assert param_joints(m, "body_mass[pole]") == []
-    assert param_joints(m, "com_offset[pole.x]") == []
-    assert param_joints(m, "ground_friction[scale]") == []
-    assert param_joints(m, "actuator_delay") == []
+      <actuator><motor name="motor" joint="hinge"/><motor joint="hinge"/></actuator></mujoco>""")
+    assert param_joints(m, ["joint_viscous_damping[hinge]", "actuator_gain[motor]", "backlash[motor.gap]",
+                            "body_mass[pole]", "com_offset[pole.x]", "ground_friction[scale]", "actuator_delay",
+                            "actuator_bias[actuator1]"]) == {
+        "joint_viscous_damping[hinge]": ["hinge"], "actuator_gain[motor]": ["hinge"],
+        "backlash[motor.gap]": ["hinge"], "body_mass[pole]": [], "com_offset[pole.x]": [],
+        "ground_friction[scale]": [], "actuator_delay": [],
+        # an unnamed actuator by the layout's name for it, as the position split maps it
+        "actuator_bias[actuator1]": ["hinge"]}
 
 
 def test_drift_decides_by_default_and_cautions_on_request():
