@@ -12,7 +12,9 @@ The file is keyed by a fingerprint of everything the fits depend on: the model's
 Python, NumPy, JAX and MuJoCo and the JAX backend, and the source of the ``ddc`` package (not the
 host's name or the git commit, so a run may resume on another machine of the same software). A
 checkpoint with another fingerprint is never read: the diagnosis starts afresh, says so in its
-notes, and overwrites the file.
+notes (naming what differs: the file keeps the fingerprint's parts), and overwrites the file. So a
+checkpoint moves between machines only with the same software: one written under JAX 0.11 is not
+resumed under JAX 0.10, whose fits can differ in the last digits.
 
 Every fit is deterministic given these inputs (fixed starts, fixed seeds), and everything that draws
 from the diagnosis' shared random generator (the bootstrap intervals of the ranking) runs after the
@@ -30,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CHECKPOINT_NAME", "FitStore", "fingerprint"]
+__all__ = ["CHECKPOINT_NAME", "FitStore", "fingerprint_of", "fingerprint_parts", "mismatch"]
 
 CHECKPOINT_NAME = "fits_checkpoint.npz"  # its name in a diagnosis' output folder (CLI, benchmark)
 
@@ -49,22 +51,55 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
-def fingerprint(model_key: str, logs, config: dict, versions: dict) -> str:
-    """sha256 over the inputs of the fits: ``model_key``, each :class:`~ddc.gap.Log`'s arrays and
-    names, ``config`` (JSON, keys sorted; pass it without the fields that do not change the answer),
-    ``versions`` and the ddc source."""
+def _log_digest(lg) -> str:
     h = hashlib.sha256()
-    h.update(model_key.encode())
-    for lg in logs:
-        for a in (lg.time, lg.qpos, lg.qvel, lg.ctrl):
-            a = np.ascontiguousarray(a, dtype=np.float64)
-            h.update(str(a.shape).encode())
-            h.update(a.tobytes())
-        h.update(repr((lg.joints, lg.qpos_cols, lg.qvel_cols, lg.actuators, tuple(lg.qvel_estimated))).encode())
-    h.update(json.dumps(config, sort_keys=True, default=str).encode())
-    h.update(json.dumps(versions, sort_keys=True, default=str).encode())
-    h.update(_source_digest().encode())
+    for a in (lg.time, lg.qpos, lg.qvel, lg.ctrl):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(repr((lg.joints, lg.qpos_cols, lg.qvel_cols, lg.actuators, tuple(lg.qvel_estimated))).encode())
     return h.hexdigest()
+
+
+def fingerprint_parts(model_key: str, logs, config: dict, versions: dict) -> dict:
+    """What the fits depend on, as JSON: ``{"model", "logs" (one sha256 per :class:`~ddc.gap.Log`:
+    its arrays and names), "config" (the fields, values as JSON), "versions", "source"}``.
+    :func:`fingerprint_of` hashes it; :class:`FitStore` keeps it beside the fits, so that a checkpoint
+    it refuses can be told apart by part (:func:`mismatch`)."""
+    return {"model": model_key, "logs": [_log_digest(lg) for lg in logs],
+            "config": json.loads(json.dumps(config, sort_keys=True, default=str)),
+            "versions": json.loads(json.dumps(versions, sort_keys=True, default=str)), "source": _source_digest()}
+
+
+def fingerprint_of(parts: dict) -> str:
+    """sha256 of :func:`fingerprint_parts`' dict (keys sorted)."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def mismatch(stored: dict, here: dict, *, most: int = 4) -> str:
+    """Which parts of two :func:`fingerprint_parts` dicts differ, in words, e.g. ``"jax 0.11.2 in the
+    checkpoint, 0.10.2 here; option refine_starts (3 in the checkpoint, 1 here)"``; a part's differing
+    fields are named up to ``most``. ``""`` where none differs."""
+    def fields(a: dict, b: dict, say) -> list[str]:
+        keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        return [say(k, a.get(k), b.get(k)) for k in keys[:most]] + (
+            [f"{len(keys) - most} more"] if len(keys) > most else [])
+
+    why = []
+    if stored.get("model") != here.get("model"):
+        why.append("the model's numbers")
+    la, lb = stored.get("logs") or [], here.get("logs") or []
+    if len(la) != len(lb):
+        why.append(f"the number of logs ({len(la)} in the checkpoint, {len(lb)} here)")
+    elif bad := [str(i + 1) for i, (x, y) in enumerate(zip(la, lb)) if x != y]:
+        why.append(f"the data of log{'s' if len(bad) > 1 else ''} {', '.join(bad)}")
+    why += fields(stored.get("config") or {}, here.get("config") or {},
+                  lambda k, x, y: f"option {k} ({json.dumps(x)} in the checkpoint, {json.dumps(y)} here)")
+    why += fields(stored.get("versions") or {}, here.get("versions") or {},
+                  lambda k, x, y: f"{k} {x} in the checkpoint, {y} here")
+    if stored.get("source") != here.get("source"):
+        why.append("the ddc source (another ddc version, or an edited checkout)")
+    return "; ".join(why)
 
 
 def _pack(v):
@@ -101,12 +136,15 @@ class FitStore:
 
     ``memo(key, fn)`` returns the stored value of ``key`` or computes ``fn()``, stores it and rewrites
     the file. Thread-safe: the candidate fits run in threads. ``resumed`` counts the values read
-    back; ``note`` says what was done with an existing file (or is None).
+    back; ``note`` says what was done with an existing file (or is None). ``parts``
+    (:func:`fingerprint_parts`, optional) is written beside the fits, so that a later run refused the
+    file can say which input differs (another JAX on another machine, an option, a log).
     """
 
-    def __init__(self, path, fingerprint: str):
+    def __init__(self, path, fingerprint: str, parts: dict | None = None):
         self.path = None if path is None else Path(path)
         self.fingerprint = fingerprint
+        self.parts = parts
         self.items: dict = {}
         self.resumed = 0
         self.note = None
@@ -122,8 +160,10 @@ class FitStore:
                 self.note = (f"resumed from checkpoint {self.path} ({len(self.items)} finished fit(s) of an "
                              f"interrupted run with the same inputs and options)")
             else:
-                self.note = (f"checkpoint {self.path} is from another diagnosis (model, logs, options or ddc "
-                             f"version differ): not used; started afresh and overwrote it")
+                why = mismatch(meta["parts"], parts) if meta.get("parts") and parts else ""
+                self.note = (f"checkpoint {self.path} is from another diagnosis ("
+                             f"{why or 'model, logs, options or ddc version differ'}): not used; started afresh "
+                             f"and overwrote it")
         except (ValueError, OSError, KeyError) as e:  # truncated by hand, not an npz...: recompute
             self.note = f"checkpoint {self.path} could not be read ({e}): started afresh and overwrote it"
 
@@ -139,6 +179,6 @@ class FitStore:
             from ddc import nn
 
             self.items[key] = _pack(value)
-            nn.save(self.path, self.items, metadata={"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1",
-                                                     "keys": sorted(self.items)})
+            meta = {"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1", "keys": sorted(self.items)}
+            nn.save(self.path, self.items, metadata=meta | ({"parts": self.parts} if self.parts else {}))
         return value

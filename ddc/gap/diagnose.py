@@ -192,7 +192,7 @@ import numpy as np
 
 from ddc._json import jsonable
 from ddc._paths import git_commit
-from ddc.gap.checkpoint import FitStore, fingerprint
+from ddc.gap.checkpoint import FitStore, fingerprint_of, fingerprint_parts
 from ddc.gap.dataset import Dataset, assign_split, build_dataset
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, K_EVENTS, PER_DOF_EFFECTS, _name, actuator_joint, build_layout
 from ddc.gap.fit import (INERT_WARNING, FitConfig, FitResult, fit_candidate, initial_points, maxt_pvalues,
@@ -682,13 +682,14 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         logs = [logs]
     L = [lg if isinstance(lg, Log) else load_log(lg, m, cfg.mapping, resample=cfg.resample) for lg in logs]
     notes = []
-    fp = ""
+    fp, parts = "", None
     if checkpoint is not None:  # hashing the logs and the ddc source is only needed to match a file
         # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may
         versions = {k: v for k, v in _versions().items() if k not in ("platform", "ddc_commit")}
-        fp = fingerprint(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
-                                            if k not in ("progress", "fit_workers")}, versions)
-    store = FitStore(checkpoint, fp)
+        parts = fingerprint_parts(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
+                                                     if k not in ("progress", "fit_workers")}, versions)
+        fp = fingerprint_of(parts)
+    store = FitStore(checkpoint, fp, parts=parts)
     if store.note:
         notes.append(store.note)
     ds = build_dataset(m, L, window_s=cfg.window_s, blocks_per_log=cfg.blocks_per_log)

@@ -1,5 +1,7 @@
 """The fits checkpoint: fits round-trip through the .npz, and a file of other inputs is never read
 (the end-to-end resume is ``tests/gap/test_diagnose.py::test_interrupted_diagnosis_resumes_to_the_same_answer``)."""
+import dataclasses
+
 import numpy as np
 
 from ddc.gap.checkpoint import FitStore
@@ -40,3 +42,31 @@ def test_store_round_trips_fits_and_refuses_another_fingerprint(tmp_path):
     assert calls == [1, 1] and FitStore(p, "fp-A").items == {}
     p.write_bytes(b"not an npz")
     assert "could not be read" in FitStore(p, "fp-A").note
+
+
+def test_a_refused_checkpoint_says_which_input_differs(tmp_path):
+    from ddc.gap.checkpoint import fingerprint_of, fingerprint_parts, mismatch
+    from ddc.gap.logs import Log
+
+    t = np.arange(5) * 0.01
+    lg = Log(name="a", time=t, qpos=np.zeros((5, 1)), qvel=np.zeros((5, 1)), ctrl=np.zeros((5, 1)), joints=("hinge",),
+             qpos_cols=(("hinge", 0),), qvel_cols=(("hinge", 0),), qvel_estimated=(False,), actuators=("motor",))
+    q = lg.qpos.copy()
+    q[3, 0] = 1e-9  # one sample 1e-9 rad off is another log
+    lg2 = dataclasses.replace(lg, qpos=q)
+    here = fingerprint_parts("m", [lg, lg], {"refine_starts": 3, "window_s": 0.3},
+                             {"jax": "0.10.2", "python": "3.11.7"})
+    assert fingerprint_of(here) == fingerprint_of(fingerprint_parts("m", [lg, lg], {"window_s": 0.3, "refine_starts": 3},
+                                                                    {"python": "3.11.7", "jax": "0.10.2"}))
+    there = fingerprint_parts("m", [lg, lg2], {"refine_starts": 1, "window_s": 0.3}, {"jax": "0.11.2", "python": "3.11.7"})
+    assert fingerprint_of(there) != fingerprint_of(here) and mismatch(here, here) == ""
+    why = mismatch(there, here)
+    assert why == ("the data of log 2; option refine_starts (1 in the checkpoint, 3 here); "
+                   "jax 0.11.2 in the checkpoint, 0.10.2 here"), why
+    assert mismatch({**here, "source": "x"}, here).endswith("the ddc source (another ddc version, or an edited checkout)")
+    # through the store: the file keeps the parts; a run with other parts is refused and told why
+    p = tmp_path / "ck.npz"
+    FitStore(p, fingerprint_of(there), parts=there).memo("armature", lambda: np.ones(2))
+    s = FitStore(p, fingerprint_of(here), parts=here)
+    assert s.items == {} and "jax 0.11.2 in the checkpoint, 0.10.2 here" in s.note and "refine_starts" in s.note
+    assert FitStore(p, fingerprint_of(there), parts=there).items.keys() == {"armature"}

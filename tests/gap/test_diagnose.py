@@ -344,6 +344,7 @@ def test_cli_writes_json_and_html(tmp_path):
     assert main(argv + ["--refine-starts", "1"]) == 0
     one = json.loads((out / "diagnosis.json").read_text())
     assert one["config"]["refine_starts"] == 1 and one["timing"]["fits_resumed"] == 0
+    assert any("option refine_starts (3 in the checkpoint, 1 here)" in n for n in one["notes"]), one["notes"]
     # --numerics-correct too (off by default; its own folder, as DIR is re-read below)
     assert data["config"]["numerics_correct"] is False
     nc_out = tmp_path / "nc"
