@@ -1820,7 +1820,13 @@ def _signature(m, ds, onestep_nom, onestep_eff):
 
 
 def _free_idx(lay, eff) -> np.ndarray:
+    """The entries of θ an effect's fit moves: all of its own, except those the model's structure makes
+    inert (a gain, limit or offset on an actuator that produces no force, an offset on one whose
+    gain is not fixed: the simulator ignores it; backlash where there is no geared joint)."""
     idx = lay.indices(eff)
+    keep = {"actuator_gain": "act_live", "actuator_saturation": "act_live", "actuator_bias": "act_fixed"}.get(eff)
+    if keep and keep in lay.sizes:  # layouts of diagnoses written before the masks were stored keep all
+        idx = idx[np.asarray(lay.sizes[keep], bool)]
     if eff == "backlash":
         nu = lay.sizes["nu"]
         ok = [a for a in range(nu) if lay.sizes["bl_ok"][a]]

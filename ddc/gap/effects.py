@@ -252,6 +252,12 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     # actuator-level
     gain0 = m.actuator_gainprm[:, 0] if nu else np.zeros(0)
     fixed = [int(m.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED) and abs(gain0[a]) > 0 for a in range(nu)]
+    # an actuator whose force is identically zero (gain and bias terms all 0: spot's five command-filter
+    # pseudo-actuators, which only integrate their input into act) carries no gain, limit or offset a
+    # fit could see; its columns would be zero at every step and each cost a finite difference
+    live = [bool(np.any(m.actuator_gainprm[a, :3] != 0)
+                 or (int(m.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE)
+                     and np.any(m.actuator_biasprm[a, :3] != 0))) for a in range(nu)]
     add("actuator_gain", act_names, ["1"] * nu, [1.0] * nu, [0.3] * nu, [3.0] * nu)
     tau_max = float(min(max(0.05, 6 * dt), 0.25))
     add("actuator_delay", ["all"], ["s"], [0.0], [0.0], [tau_max])
@@ -283,9 +289,9 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
         neu[s.start + nu + a] = 0.02 * Md[bl_dof[a]] if bl_ok[a] else 1e-7
     index.update({"actuator_gain": act_names, "actuator_delay": ["all actuators"], "actuator_saturation": act_names,
                   "actuator_bias": act_names, "backlash": act_names})
-    applicable["actuator_gain"] = (nu > 0, "" if nu else "no actuators")
+    applicable["actuator_gain"] = (any(live), "" if any(live) else "no actuator that produces force")
     applicable["actuator_delay"] = (nu > 0, "" if nu else "no actuators")
-    applicable["actuator_saturation"] = (nu > 0, "" if nu else "no actuators")
+    applicable["actuator_saturation"] = (any(live), "" if any(live) else "no actuator that produces force")
     applicable["actuator_bias"] = (any(fixed), "" if any(fixed) else "no fixed-gain actuator")
     applicable["backlash"] = (any(bl_ok), "" if any(bl_ok) else "no fixed-gain actuator on a hinge/slide joint")
 
@@ -351,7 +357,8 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     applicable["external_disturbance"] = (bool(ev), "" if ev else "no time-localized event in the residual")
 
     sizes = {"nv": nv, "nu": nu, "dof_sel": dof_sel, "bodies": bodies, "sb_joints": sb_j,
-             "bl_ok": bl_ok, "bl_dof": bl_dof, "n_events": min(len(ev), K_EVENTS)}
+             "bl_ok": bl_ok, "bl_dof": bl_dof, "act_live": live, "act_fixed": fixed,
+             "n_events": min(len(ev), K_EVENTS)}
     neutral = np.asarray(neu, float)
     lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
     # boxes must be non-degenerate and contain the neutral value where it is finite and meaningful

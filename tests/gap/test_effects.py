@@ -355,3 +355,42 @@ def test_backlash_scan_is_capped_for_many_actuators():
         base = initial_points(Lay(n), "backlash", idx, {})
         pts = initial_points(Lay(n), "backlash", idx, {}, backlash_scan=30)
         assert len(pts) - len(base) == n * len(BACKLASH_SCAN_ROTORS) * k, n
+
+
+def test_force_free_actuators_carry_no_gain_limit_or_offset(tmp_path):
+    """Spot's command-filter pseudo-actuators (gain 0, no bias term: they only integrate their input
+    into ``act``) produce no force. A gain, a force limit or an offset on one changes no prediction,
+    so the fits leave those entries out rather than spend a finite difference on a zero column at
+    every Jacobian; the motor's entries stay and do change the predictions."""
+    from pathlib import Path
+
+    from ddc.gap.diagnose import _free_idx
+
+    motor = '<motor name="motor" joint="hinge" gear="1"/>'
+    xml = Path(PEND).read_text().replace(motor, motor + '\n    <general name="cmd" joint="hinge" dyntype="integrator" '
+                                                        'gainprm="0" biastype="none"/>')
+    path = tmp_path / "pendulum_cmd.xml"
+    path.write_text(xml)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert m.nu == 2 and m.na == 1
+    scales = {"tau": np.array([2.0]), "vel": np.array([2.0]), "Mdiag": np.array([0.1]), "fmax": np.array([2.0, 2.0]),
+              "dt": DT, "contacts": False, "events": []}
+    lay = build_layout(m, scales, ["hinge"])
+    assert lay.sizes["act_live"] == [True, False] and lay.sizes["act_fixed"] == [True, False]
+    for eff in ("actuator_gain", "actuator_saturation", "actuator_bias"):
+        assert list(_free_idx(lay, eff)) == [lay.slices[eff].start], eff  # the motor's entry alone
+        assert lay.applicable[eff][0]
+    plant = get_plant(m, lay, DT, W, [0], [0])
+    U = np.concatenate([excitation(T, DT, 1, 1.5, seed=5), excitation(T, DT, 1, 1.0, seed=6)], 1)
+    lg = simulate_log(str(path), U, DT, fields={"dof_frictionloss": [TINY_FRICTION]})
+    w = _windows(lg, U, plant)
+    ys0, _ = _pred(plant, lay.neutral, w)
+    assert np.max(np.abs(ys0 - w.y)) < 1e-8  # the window simulator carries the pseudo-actuator's act
+    th = lay.neutral.copy()
+    for eff, v in (("actuator_gain", 2.5), ("actuator_saturation", 0.1), ("actuator_bias", 0.9)):
+        th[lay.slices[eff].start + 1] = v  # the pseudo-actuator's entries, far from neutral
+    np.testing.assert_array_equal(_pred(plant, th, w)[0], ys0)
+    for eff, v in (("actuator_gain", 1.5), ("actuator_saturation", 0.1), ("actuator_bias", 0.5)):
+        th = lay.neutral.copy()
+        th[lay.slices[eff].start] = v  # the motor's
+        assert np.max(np.abs(_pred(plant, th, w)[0] - ys0)) > 1e-3, eff
