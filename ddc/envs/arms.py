@@ -28,9 +28,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from ddc._checks import check_shape
+from ddc._mjx import mjx
 from ddc._paths import asset
 from ddc.envs.base import Env, load_model
 from ddc.envs.registry import register

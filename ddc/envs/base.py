@@ -35,9 +35,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jax import lax
-from mujoco import mjx
 
 from ddc._checks import check_choice, check_positive_int
+from ddc._mjx import mjx
 
 MODES = ("accurate", "differentiable")
 DIFF_LS_ITERATIONS = 4

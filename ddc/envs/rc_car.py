@@ -37,8 +37,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
+from ddc._mjx import mjx
 from ddc._paths import asset
 from ddc.envs.base import Env, load_model
 from ddc.envs.registry import register

@@ -33,9 +33,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from ddc._checks import check_choice
+from ddc._mjx import mjx
 from ddc._paths import asset
 from ddc.envs.base import Env, load_model
 from ddc.envs.registry import register

@@ -46,8 +46,8 @@ import copy
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
+from ddc._mjx import mjx
 from ddc._paths import asset
 from ddc.envs import _locomotion as loco
 from ddc.envs.base import Env, load_model

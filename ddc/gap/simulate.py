@@ -43,8 +43,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jax import lax
-from mujoco import mjx
 
+from ddc._mjx import mjx
 from ddc.gap.effects import BIG_FORCE, K_EVENTS, TINY_FRICTION, Layout
 
 __all__ = ["Windows", "Plant", "substeps_for", "make_windows", "discretization_offsets", "discretization_error",
