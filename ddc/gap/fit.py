@@ -338,6 +338,17 @@ def simex_step_ok(cost: float, cost_new: float, g, A, d, *, factor: float = 2.0,
     return bool(cost_new <= cost + factor * rise + slack * cost), rise
 
 
+def rotor_gap_pairs(layout, idx) -> list[tuple[int, int]]:
+    """``(j, k)`` positions in ``idx`` of each backlash rotor inertia ``j`` and its own gap ``k``.
+
+    The simulator takes the nominal path where a gap is 0 (``simulate.py``: ``active = gap > 0``), so
+    there the rotor's Jacobian column is exactly zero: a finite difference of it is two evaluations
+    that return the same residuals. The gap's box starts at 0, so ``s[k] == 0`` is a shut gap."""
+    pos = {layout.names[i]: j for j, i in enumerate(np.asarray(idx, int))}
+    return [(j, pos[n.replace(".rotor_inertia]", ".gap]")]) for n, j in pos.items()
+            if n.startswith("backlash[") and n.endswith(".rotor_inertia]") and n.replace(".rotor_inertia]", ".gap]") in pos]
+
+
 def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, theta_base=None,
                   starts=None, x0_noise=None, simex_draws: int = 3, seed: int = 0) -> FitResult:
     """Fit the entries ``idx`` of θ on windows ``w`` (see module docstring)."""
@@ -363,6 +374,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
     Cmat = np.zeros((layout.P, p))
     Cmat[idx, np.arange(p)] = width
     J = r = None
+    shut = rotor_gap_pairs(layout, idx)
 
     def jacobian(s, w=w):
         nonlocal fd_cols_total
@@ -378,6 +390,10 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
             bad = np.ones(p, bool)
             step = cfg.fd_step_smooth
         tiny = 1e-12 * max(1.0, float(np.max(np.abs(r))))
+        for j, k in shut:  # a rotor behind a shut gap: its column is exactly zero, no difference needed
+            if s[k] <= 0.0 and bad[j]:
+                J[:, j] = 0.0
+                bad[j] = False
         for j in np.flatnonzero(bad):
             # small step first in "fd" mode; a wide (smoothing) step where that sees nothing
             for hs in ((step, cfg.fd_step) if cfg.gradient == "fd" else (cfg.fd_step,)):

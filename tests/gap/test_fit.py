@@ -485,3 +485,34 @@ def test_a_second_order_parameter_does_not_hold_the_fit_at_its_start():
     assert fr.theta[0] == pytest.approx(0.5, abs=1e-3), (fr.theta, fr.status, fr.n_iter)
     assert abs(fr.theta[1]) < 0.05
     assert fr.cost < 1e-3 * fr.cost_start
+
+
+@pytest.mark.parametrize("gap", [-0.5, 0.5])
+def test_a_rotor_behind_a_shut_gap_costs_no_finite_difference(gap):
+    """The simulator takes the nominal path where a backlash gap is 0, so the rotor inertia's column
+    is exactly zero there; ``fit_candidate`` skips its finite difference (two evaluations that return
+    the same residuals) and lands on the same optimum. gap -0.5: the optimum lies below the gap's box,
+    which stays shut; 0.5: the gap opens after the first step, and the rotor is differenced from then on."""
+    from ddc.gap.fit import rotor_gap_pairs
+
+    plant, lay, w, sig = _linear_problem(0.0, [gap, 0.0, 0.7])
+    w = w._replace(X=w.X * np.array([1.0, 0.0, 1.0]))  # the rotor column is zero
+    w = w._replace(y=np.einsum("nhdp,p->nhd", w.X, [gap, 0.0, 0.7]))
+    fits = {}
+    for named in (True, False):
+        names = ["backlash[m.gap]", "backlash[m.rotor_inertia]", "th2"] if named else ["th0", "th1", "th2"]
+        lay2 = SimpleNamespace(lo=np.array([0.0, 0.0, -1.0]), hi=np.ones(3), neutral=np.array([0.0, 0.5, 0.0]),
+                               P=3, names=names)
+        assert rotor_gap_pairs(lay2, np.arange(3)) == ([(1, 0)] if named else [])
+        fits[named] = fit_candidate(_LinearPlant(), lay2, "bl", ("backlash",), np.arange(3), w, sig,
+                                    FitConfig(gradient="jacfwd"))
+    on, off = fits[True], fits[False]
+    assert on.n_iter == off.n_iter >= 2 and off.fd_columns >= off.n_iter  # one per Jacobian (each point once)
+    np.testing.assert_array_equal(on.theta, off.theta)
+    np.testing.assert_array_equal(on.inert, [False, True, False])  # still reported as no effect
+    if gap < 0:
+        assert on.s[0] == 0.0 and on.fd_columns == 0
+    else:
+        assert on.s[0] > 0 and on.fd_columns == off.fd_columns - 1  # only the start's, with the gap shut
+    # a gap whose rotor is not fitted pairs with nothing
+    assert rotor_gap_pairs(SimpleNamespace(names=["backlash[m.gap]", "x"]), [0, 1]) == []
