@@ -186,6 +186,12 @@ def test_backlash_neutral_and_active(setup):
     ys2, _ = _pred(plant, th, w)
     e1, e2 = np.abs(ys1 - ys0).max(), np.abs(ys2 - ys0).max()
     assert e1 > 1e-3 and e2 < e1
+    # with the gap shut the rotor is not simulated at all: any rotor inertia gives the nominal
+    # predictions bit for bit (what lets fit.rotor_gap_pairs skip that column's finite difference)
+    for J in (lay.lo[s.start + 1], lay.hi[s.start + 1]):
+        th = lay.neutral.copy()
+        th[s.start + 1] = J
+        np.testing.assert_array_equal(_pred(plant, th, w)[0], ys0)
 
 
 def test_backlash_reproduces_the_plant_rotor(setup):
