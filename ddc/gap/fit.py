@@ -343,7 +343,7 @@ def rotor_gap_pairs(layout, idx) -> list[tuple[int, int]]:
 
     The simulator takes the nominal path where a gap is 0 (``simulate.py``: ``active = gap > 0``), so
     there the rotor's Jacobian column is exactly zero: a finite difference of it is two evaluations
-    that return the same residuals. The gap's box starts at 0, so ``s[k] == 0`` is a shut gap."""
+    that return the same residuals."""
     pos = {layout.names[i]: j for j, i in enumerate(np.asarray(idx, int))}
     return [(j, pos[n.replace(".rotor_inertia]", ".gap]")]) for n, j in pos.items()
             if n.startswith("backlash[") and n.endswith(".rotor_inertia]") and n.replace(".rotor_inertia]", ".gap]") in pos]
@@ -391,7 +391,7 @@ def fit_candidate(plant, layout, name, effects, idx, w, sig, cfg: FitConfig, *, 
             step = cfg.fd_step_smooth
         tiny = 1e-12 * max(1.0, float(np.max(np.abs(r))))
         for j, k in shut:  # a rotor behind a shut gap: its column is exactly zero, no difference needed
-            if s[k] <= 0.0 and bad[j]:
+            if layout.lo[idx[k]] + width[k] * s[k] <= 0.0 and bad[j]:
                 J[:, j] = 0.0
                 bad[j] = False
         for j in np.flatnonzero(bad):
