@@ -283,7 +283,8 @@ class DiagnoseConfig:
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     fit_workers: candidate fits run in this many threads at once (0: one per CPU core the
-      process may use, at most 4). One fit's compiled MJX calls keep about one core busy, and
+      process may use, at most 4; on the CPU backend at most one less than XLA's thread pool,
+      which ddc makes one larger than the cores: ``ddc/_xla_flags.py``). One fit's compiled MJX calls keep about one core busy, and
       the fits are independent, so on the 2-core CPU two at a time nearly halve the fitting
       stage; the answer is the same for any value (each fit is deterministic; the entries are
       built in the library's order afterwards).
@@ -451,14 +452,22 @@ def get_plant(m, layout, dt, W, out_qpos, out_qvel) -> Plant:
 
 def _fit_threads(n: int = 0) -> int:
     """Threads for the candidate fits: ``n``, or for ``n = 0`` the CPU cores this process may use
-    (``os.sched_getaffinity``), at most 4."""
+    (``os.sched_getaffinity``), at most 4. On the CPU backend never more than
+    ``ddc._xla_flags.max_threads()``: as many threads in batched LAPACK calls as the XLA pool has
+    workers deadlock (see that module)."""
     if n > 0:
-        return int(n)
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover (macOS, Windows)
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, 4))
+        want = int(n)
+    else:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover (macOS, Windows)
+            cores = os.cpu_count() or 1
+        want = max(1, min(cores, 4))
+    import jax
+
+    from ddc import _xla_flags
+
+    return min(want, _xla_flags.max_threads()) if jax.default_backend() == "cpu" else want
 
 
 def _map_threads(fn, items, workers: int, bar=None, first_alone: bool = True) -> dict:
@@ -808,6 +817,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     applicable = [e for e in todo if lay.applicable[e][0]]
     workers = _fit_threads(cfg.fit_workers)
+    if 0 < workers < cfg.fit_workers:
+        notes.append(f"fit_workers={cfg.fit_workers} capped at {workers}: XLA's CPU thread pool must keep a worker "
+                     f"free of the fit threads, or their batched LAPACK calls deadlock (ddc/_xla_flags.py)")
     done = _map_threads(fit_one, applicable, workers,
                         bar=prog(total=len(applicable), desc="fitting effects") if prog else None)
     # the entries (their bootstrap draws use the shared rng) in the library's order, whatever
