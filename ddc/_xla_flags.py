@@ -37,7 +37,8 @@ CPU_FLAGS = ("--xla_cpu_enable_concurrency_optimized_scheduler=false",)
 _state = {"pool": None}  # the intra-op pool size the CPU backend was (or will be) created with, if known
 
 
-def _cores() -> int:
+def cpu_cores() -> int:
+    """The CPU cores this process may use (its affinity)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover (macOS, Windows)
@@ -64,7 +65,7 @@ def apply(environ=os.environ, cores: int | None = None) -> str:
     add = [f for f in CPU_FLAGS if f.split("=")[0] not in cur]
     if add:
         environ["XLA_FLAGS"] = " ".join([cur, *add]).strip()
-    cores = _cores() if cores is None else int(cores)
+    cores = cpu_cores() if cores is None else int(cores)
     if "PJRT_NPROC" not in environ and cores >= 2:
         environ["PJRT_NPROC"] = str(cores + 1)
     if environ is os.environ and not _backend_started():
@@ -77,5 +78,5 @@ def max_threads() -> int:
     """How many Python threads may run CPU computations at once without the deadlock of 2. above:
     one less than the intra-op pool (its size as set before the backend started, else the cores),
     at least 1."""
-    pool = _state["pool"] if _state["pool"] is not None else _cores()
+    pool = _state["pool"] if _state["pool"] is not None else cpu_cores()
     return max(1, pool - 1)

@@ -455,18 +455,11 @@ def _fit_threads(n: int = 0) -> int:
     (``os.sched_getaffinity``), at most 4. On the CPU backend never more than
     ``ddc._xla_flags.max_threads()``: as many threads in batched LAPACK calls as the XLA pool has
     workers deadlock (see that module)."""
-    if n > 0:
-        want = int(n)
-    else:
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except AttributeError:  # pragma: no cover (macOS, Windows)
-            cores = os.cpu_count() or 1
-        want = max(1, min(cores, 4))
     import jax
 
     from ddc import _xla_flags
 
+    want = int(n) if n > 0 else max(1, min(_xla_flags.cpu_cores(), 4))
     return min(want, _xla_flags.max_threads()) if jax.default_backend() == "cpu" else want
 
 
