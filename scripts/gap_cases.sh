@@ -7,7 +7,9 @@
 #   GAP_ONLY=id,id,... restricts the cases and gives their priority order (all of the seeds' cases, sorted,
 #   otherwise; an id no seed has is an error); GAP_CPP cores per process (1); GAP_CORE0 first core (0), so
 #   that two runs side by side use disjoint cores; GAP_DURATION log length [s] (default: the system's);
-#   GAP_DIAG_SET="field=value ..." DiagnoseConfig fields for the diagnoses (--diagnose-set).
+#   GAP_DIAG_SET="field=value ..." DiagnoseConfig fields for the diagnoses (--diagnose-set);
+#   GAP_RESUME_ANY_VERSION=1 resumes a case's fits checkpoint written under other library versions (another
+#   machine's, e.g. the device image's JAX; --resume-any-version).
 #   -> ROOT/seed<k>/ (labels.json, cases/, predictions/), ROOT/jobs.log
 set -u
 ROOT=${1:?output root}
@@ -18,6 +20,7 @@ CORE0=${GAP_CORE0:-0}
 DUR=${GAP_DURATION:-}
 DSET=""
 for kv in ${GAP_DIAG_SET:-}; do DSET="$DSET --diagnose-set $kv"; done
+[ -n "${GAP_RESUME_ANY_VERSION:-}" ] && DSET="$DSET --resume-any-version"
 PROCS=${GAP_PROCS:-$(( ($(nproc) - CORE0) / CPP ))}
 mkdir -p "$ROOT"
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache_cpu} PYTHONUNBUFFERED=1

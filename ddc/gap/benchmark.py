@@ -1101,18 +1101,21 @@ def load_case(case_dir) -> dict:
     return {**case, "model": resolve_asset_path(case["model"]), "logs": logs}
 
 
-def default_diagnose(case: Mapping, out_dir: Path, options: Mapping, *, html: bool = False):
+def default_diagnose(case: Mapping, out_dir: Path, options: Mapping, *, html: bool = False,
+                     resume_any_version: bool = False):
     """Run ``ddc.gap.diagnose`` on one case's model and logs (nothing else is passed) and keep its
     ``diagnosis.json`` and ``heldout_errors.npz`` next to the case (with ``html``, also the PNGs and
     ``report.html``). ``options``: ``DiagnoseConfig`` fields. Finished fits are kept in
-    ``out_dir/fits_checkpoint.npz`` as they end, so a case interrupted mid-diagnosis resumes there."""
+    ``out_dir/fits_checkpoint.npz`` as they end, so a case interrupted mid-diagnosis resumes there
+    (``resume_any_version``: also from a file of other library versions, e.g. another machine's)."""
     from ddc import gap
     from ddc.gap.checkpoint import CHECKPOINT_NAME
 
     cfg = gap.DiagnoseConfig(**{"progress": False, **dict(options)})
     model = resolve_asset_path(case["model"])
     logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
-    diag = gap.diagnose(model, logs, cfg, checkpoint=Path(out_dir) / CHECKPOINT_NAME)
+    diag = gap.diagnose(model, logs, cfg, checkpoint=Path(out_dir) / CHECKPOINT_NAME,
+                        resume_any_version=resume_any_version)
     diag.write(out_dir, html=html)  # diagnosis.json + heldout_errors.npz (re-scoring without refitting)
     return diag.data
 
@@ -1138,7 +1141,7 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
                   diagnose_options: Mapping | None = None, generate_only: bool = False,
                   chunk: int = 4, progress: bool = True, shard: tuple[int, int] | None = None,
                   only: Sequence[str] | None = None, score_only: bool = False, redecide: bool = False,
-                  redecide_overrides: Mapping | None = None) -> dict:
+                  redecide_overrides: Mapping | None = None, resume_any_version: bool = False) -> dict:
     """Plan, generate, diagnose (resumable) and score; returns the results dict.
 
     ``shard = (k, n)``: diagnose only the cases at plan positions ``k, k+n, ...`` (``0 <= k < n``),
@@ -1148,7 +1151,8 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     nothing, but re-derive every existing prediction's decision from its written diagnosis
     (``ddc.gap.redecide``: current decision rules, no refitting; wall times kept;
     ``redecide_overrides``: decision fields of ``DiagnoseConfig`` to change, e.g. an ablation
-    ``{"stability_alpha": 0}``). Scoring covers
+    ``{"stability_alpha": 0}``); ``resume_any_version``: the default diagnosis also resumes a case's
+    fits checkpoint written under other library versions (another machine's). Scoring covers
     whatever predictions exist at the end (the report states ``n`` per system).
     """
     if shard is not None:
@@ -1194,8 +1198,10 @@ def run_benchmark(systems: Sequence[str], n_cases: int, seed: int, out, *, durat
     if generate_only:
         return {"meta": meta, "n_generated": len(todo)}
     if diagnose is None:
-        diagnose = default_diagnose
+        diagnose = functools.partial(default_diagnose, resume_any_version=resume_any_version)
         _enable_compile_cache()
+    elif resume_any_version:
+        raise ValueError("resume_any_version applies to the default diagnosis; pass it to your own diagnose")
     opts = dict(diagnose_options or {})
     pred_dir = out / "predictions"
     pred_dir.mkdir(exist_ok=True)
@@ -1271,6 +1277,9 @@ def build_parser(ap: argparse.ArgumentParser | None = None) -> argparse.Argument
     ap.add_argument("--diagnose-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="diagnose with this DiagnoseConfig field changed (e.g. numerics_correct=true); repeatable. "
                          "Each diagnosis.json records its config")
+    ap.add_argument("--resume-any-version", action="store_true",
+                    help="resume a case's fits checkpoint also when it was written under other library versions "
+                         "(e.g. on another machine); such fits agree closely, not bit for bit")
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="diagnose only the cases at plan positions K, K+N, ... (N parallel processes, one folder)")
     return ap
@@ -1332,7 +1341,8 @@ def main(args=None) -> int:
                         diagnose_options=_parse_sets(getattr(args, "diagnose_set", []) or [], "--diagnose-set"),
                         score_only=bool(getattr(args, "score_only", False)),
                         redecide=bool(getattr(args, "redecide", False)),
-                        redecide_overrides=_parse_sets(getattr(args, "redecide_set", []) or []))
+                        redecide_overrides=_parse_sets(getattr(args, "redecide_set", []) or []),
+                        resume_any_version=bool(getattr(args, "resume_any_version", False)))
     if "single" in res:
         print(markdown(res, res["meta"]))
     else:

@@ -16,6 +16,16 @@ notes (naming what differs: the file keeps the fingerprint's parts), and overwri
 checkpoint moves between machines only with the same software: one written under JAX 0.11 is not
 resumed under JAX 0.10, whose fits can differ in the last digits.
 
+``any_versions=True`` (``diagnose(..., resume_any_version=True)``, ``--resume-any-version``) relaxes
+only that last part: a file whose stored parts differ from this run's in the library versions alone
+(same model, logs, options and ddc source) is read. Its fits are marked with the versions they were
+made under, in the file (``foreign``) and in the diagnosis' notes. Such fits are not bit for bit this
+machine's: 52 spot fits made under JAX 0.11.2/Python 3.12 (an H200 host's Xeon) and JAX 0.10.2/Python
+3.11 (a 2-core CPU box) took the same iterations, and their held-out window errors agreed within
+2.7e-5 relative (median 6e-14), the parameters within 3e-3 (median 5e-13)
+(``benchmarks/results/gap_checkpoint_versions/``). A file written before the parts were kept
+(``7499731``) cannot be told apart by part and is never read across versions.
+
 Every fit is deterministic given these inputs (fixed starts, fixed seeds), and everything that draws
 from the diagnosis' shared random generator (the bootstrap intervals of the ranking) runs after the
 fits, from the stored numbers. So a resumed diagnosis gives the same ``diagnosis.json`` as an
@@ -139,14 +149,19 @@ class FitStore:
     back; ``note`` says what was done with an existing file (or is None). ``parts``
     (:func:`fingerprint_parts`, optional) is written beside the fits, so that a later run refused the
     file can say which input differs (another JAX on another machine, an option, a log).
+    ``any_versions``: also read a file whose parts differ from ``parts`` in ``versions`` alone; its fits
+    are listed in ``foreign`` (key → the versions they were made under, kept in the file's metadata
+    when it is rewritten) and counted in ``resumed_foreign`` as they are read back.
     """
 
-    def __init__(self, path, fingerprint: str, parts: dict | None = None):
+    def __init__(self, path, fingerprint: str, parts: dict | None = None, *, any_versions: bool = False):
         self.path = None if path is None else Path(path)
         self.fingerprint = fingerprint
         self.parts = parts
         self.items: dict = {}
+        self.foreign: dict = {}  # key -> the library versions a fit read back was made under, where not these
         self.resumed = 0
+        self.resumed_foreign = 0
         self.note = None
         self._lock = threading.Lock()
         if self.path is None or not self.path.exists():
@@ -155,15 +170,37 @@ class FitStore:
 
         try:
             meta = nn.load_metadata(self.path) or {}
-            if meta.get("fingerprint") == fingerprint:
+            stored = meta.get("parts")
+            versions_only = bool(stored and parts) and all(
+                stored.get(k) == parts.get(k) for k in set(stored) | set(parts) if k != "versions")
+            if meta.get("fingerprint") == fingerprint or (any_versions and versions_only):
                 self.items = dict(nn.load(self.path))
+                self.foreign = {k: v for k, v in (meta.get("foreign") or {}).items() if k in self.items}
+                if meta.get("fingerprint") != fingerprint:  # every fit of the file was made under those versions
+                    self.foreign.update({k: stored["versions"] for k in self.items if k not in self.foreign})
+                said = sorted({mismatch({"versions": v}, {"versions": (parts or {}).get("versions") or {}})
+                               for v in self.foreign.values()})
+                dropped = 0
+                if self.foreign and not any_versions:  # a file an opted-in run rewrote: refit its foreign fits
+                    dropped = len(self.foreign)
+                    self.items = {k: v for k, v in self.items.items() if k not in self.foreign}
+                    self.foreign = {}
                 self.note = (f"resumed from checkpoint {self.path} ({len(self.items)} finished fit(s) of an "
                              f"interrupted run with the same inputs and options)")
+                if self.foreign:
+                    self.note += (f"; {len(self.foreign)} of them made under other library versions "
+                                  f"({'; '.join(said)}), read because resume_any_version is on: they agree with "
+                                  f"this machine's fits closely, not bit for bit")
+                if dropped:
+                    self.note += (f"; {dropped} fit(s) there made under other library versions ({'; '.join(said)}) "
+                                  f"were not read (resume_any_version is off) and are refitted")
             else:
-                why = mismatch(meta["parts"], parts) if meta.get("parts") and parts else ""
+                why = mismatch(stored, parts) if stored and parts else ""
+                hint = ("; only the library versions differ: resume_any_version=True (--resume-any-version) "
+                        "would read it" if versions_only else "")
                 self.note = (f"checkpoint {self.path} is from another diagnosis ("
                              f"{why or 'model, logs, options or ddc version differ'}): not used; started afresh "
-                             f"and overwrote it")
+                             f"and overwrote it{hint}")
         except (ValueError, OSError, KeyError) as e:  # truncated by hand, not an npz...: recompute
             self.note = f"checkpoint {self.path} could not be read ({e}): started afresh and overwrote it"
 
@@ -173,6 +210,7 @@ class FitStore:
         with self._lock:
             if key in self.items:
                 self.resumed += 1
+                self.resumed_foreign += key in self.foreign
                 return _unpack(self.items[key])
         value = fn()
         with self._lock:
@@ -180,5 +218,7 @@ class FitStore:
 
             self.items[key] = _pack(value)
             meta = {"fingerprint": self.fingerprint, "format": "ddc.gap.fits/1", "keys": sorted(self.items)}
-            nn.save(self.path, self.items, metadata=meta | ({"parts": self.parts} if self.parts else {}))
+            meta |= {"parts": self.parts} if self.parts else {}
+            meta |= {"foreign": self.foreign} if self.foreign else {}  # the file is now this run's: keep who made what
+            nn.save(self.path, self.items, metadata=meta)
         return value

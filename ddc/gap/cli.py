@@ -54,6 +54,9 @@ def _add_diagnose(sub):
     p.add_argument("--fresh", action="store_true",
                    help=f"refit everything: ignore DIR/{CHECKPOINT_NAME}, where each finished fit is kept so "
                         "that an interrupted run started again with the same inputs resumes")
+    p.add_argument("--resume-any-version", action="store_true",
+                   help=f"also resume DIR/{CHECKPOINT_NAME} when it differs from this run only in the library "
+                        "versions (another machine's Python/JAX/MuJoCo); such fits agree closely, not bit for bit")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run_diagnose)
     return p
@@ -85,7 +88,8 @@ def run_diagnose(args) -> int:
         ckpt = Path(args.out) / CHECKPOINT_NAME
         if args.fresh and ckpt.exists():
             ckpt.unlink()
-        diag = diagnose(args.model, args.log, cfg, checkpoint=ckpt)
+        diag = diagnose(args.model, args.log, cfg, checkpoint=ckpt,
+                        resume_any_version=bool(getattr(args, "resume_any_version", False)))
     except (LogError, FileNotFoundError, ValueError) as e:
         print(f"ddc gap diagnose: error: {e}", file=sys.stderr)
         return 2

@@ -643,7 +643,7 @@ def heldout_power_note(n_heldout: int, alpha: float) -> str | None:
 
 
 def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out=None, checkpoint=None,
-             **overrides) -> Diagnosis:
+             resume_any_version: bool = False, **overrides) -> Diagnosis:
     """Diagnose the gap between ``model`` and ``logs`` (see the module docstring).
 
     Args:
@@ -654,6 +654,10 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
       checkpoint: path of an ``.npz`` that keeps every finished fit as it ends (:mod:`ddc.gap.checkpoint`);
         a diagnosis interrupted and started again with the same model, logs and options skips the
         fits already there and gives the same answer. ``None``: no checkpoint.
+      resume_any_version: also resume a checkpoint that differs only in the library versions (Python,
+        NumPy, JAX, MuJoCo: another machine's image); its fits are named in the notes and in
+        ``timing.fits_resumed_other_versions``. They agree with a local fit closely, not bit for bit
+        (:mod:`ddc.gap.checkpoint`). Off by default.
       **overrides: :class:`DiagnoseConfig` fields replacing those of ``config``.
 
     Returns:
@@ -691,7 +695,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         parts = fingerprint_parts(_model_key(m), L, {k: v for k, v in asdict(cfg).items()
                                                      if k not in ("progress", "fit_workers")}, versions)
         fp = fingerprint_of(parts)
-    store = FitStore(checkpoint, fp, parts=parts)
+    store = FitStore(checkpoint, fp, parts=parts, any_versions=resume_any_version)
     if store.note:
         notes.append(store.note)
     ds = build_dataset(m, L, window_s=cfg.window_s, blocks_per_log=cfg.blocks_per_log)
@@ -953,6 +957,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     all_notes = [n for lg in L for n in (f"log {lg.name!r}: {x}" for x in lg.notes)] + notes
     timing["total_s"] = time.time() - t_start
     timing["fits_resumed"] = store.resumed
+    if store.resumed_foreign:
+        timing["fits_resumed_other_versions"] = store.resumed_foreign
     verdict = dec["verdict"]
     data = {
         "best_effect": best_effect,

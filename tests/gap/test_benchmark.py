@@ -339,3 +339,21 @@ def test_sensitivity_default_seeds_are_every_stored_seed_from_9(tmp_path, monkey
     (tmp_path / "gap_benchmark_seed12_rc_car").mkdir()
     monkeypatch.setattr(S, "RESULTS", tmp_path)
     assert S._ints("stored") == [9, 12, 30] and S._ints("9-10,12") == [9, 10, 12]
+
+
+def test_resume_any_version_reaches_the_default_diagnosis(tmp_path, monkeypatch):
+    got = []
+
+    def recorder(case, out_dir, options, *, html=False, resume_any_version=False):
+        got.append(resume_any_version)
+        return {"best_effect": "none", "verdict": "none", "ranking": []}
+
+    monkeypatch.setattr(B, "default_diagnose", recorder)
+    monkeypatch.setattr(B, "_enable_compile_cache", lambda: None)
+    B.run_benchmark(["pendulum"], 2, 3, tmp_path, duration=1.0, progress=False, resume_any_version=True)
+    B.run_benchmark(["pendulum"], 3, 3, tmp_path, duration=1.0, progress=False)
+    assert got == [True, True, False]
+    with pytest.raises(ValueError, match="resume_any_version"):  # a custom diagnose gets its own options
+        B.run_benchmark(["pendulum"], 4, 3, tmp_path, duration=1.0, progress=False, diagnose=recorder,
+                        resume_any_version=True)
+    assert B.build_parser().parse_args(["--resume-any-version"]).resume_any_version

@@ -70,3 +70,38 @@ def test_a_refused_checkpoint_says_which_input_differs(tmp_path):
     s = FitStore(p, fingerprint_of(here), parts=here)
     assert s.items == {} and "jax 0.11.2 in the checkpoint, 0.10.2 here" in s.note and "refine_starts" in s.note
     assert FitStore(p, fingerprint_of(there), parts=there).items.keys() == {"armature"}
+
+
+def test_resume_any_version_reads_only_a_file_of_other_library_versions(tmp_path):
+    """Opt-in: a file whose parts differ in the versions alone is read, its fits marked as foreign (in the
+    note and the file); any other difference is still refused, and a run without the opt-in refits them."""
+    from ddc.gap.checkpoint import fingerprint_of
+    from ddc import nn
+
+    def parts(jax="0.10.2", refine=3, source="s1"):
+        return {"model": "m", "logs": ["L"], "config": {"refine_starts": refine}, "versions": {"jax": jax},
+                "source": source}
+
+    there, here = parts(jax="0.11.2"), parts()
+    p = tmp_path / "ck.npz"
+    FitStore(p, fingerprint_of(there), parts=there).memo("armature", lambda: np.full(2, 7.0))
+    s = FitStore(p, fingerprint_of(here), parts=here)  # default: refused, and told how to read it
+    assert s.items == {} and "resume_any_version=True" in s.note and "jax 0.11.2 in the checkpoint, 0.10.2 here" in s.note
+    for other in (parts(jax="0.11.2", refine=1), parts(jax="0.11.2", source="s2")):  # more than versions: never
+        q = tmp_path / f"o{len(list(tmp_path.iterdir()))}.npz"
+        FitStore(q, fingerprint_of(other), parts=other).memo("armature", lambda: np.ones(2))
+        r = FitStore(q, fingerprint_of(here), parts=here, any_versions=True)
+        assert r.items == {} and "resume_any_version=True" not in r.note
+    s = FitStore(p, fingerprint_of(here), parts=here, any_versions=True)
+    assert s.foreign == {"armature": {"jax": "0.11.2"}} and "1 of them made under other library versions" in s.note
+    assert "jax 0.11.2 in the checkpoint, 0.10.2 here" in s.note
+    calls = []
+    np.testing.assert_array_equal(s.memo("armature", lambda: calls.append(1) or np.zeros(2)), np.full(2, 7.0))
+    s.memo("com_offset", lambda: calls.append(1) or np.ones(3))  # the file is rewritten under this run's fingerprint
+    assert calls == [1] and (s.resumed, s.resumed_foreign) == (1, 1)
+    meta = nn.load_metadata(p)
+    assert meta["fingerprint"] == fingerprint_of(here) and meta["foreign"] == {"armature": {"jax": "0.11.2"}}
+    again = FitStore(p, fingerprint_of(here), parts=here, any_versions=True)  # the marks survive the rewrite
+    assert again.foreign == {"armature": {"jax": "0.11.2"}} and set(again.items) == {"armature", "com_offset"}
+    plain = FitStore(p, fingerprint_of(here), parts=here)  # opt-in off: the foreign fit is refitted, said so
+    assert set(plain.items) == {"com_offset"} and plain.foreign == {} and "were not read" in plain.note

@@ -158,6 +158,18 @@ def test_interrupted_diagnosis_resumes_to_the_same_answer(tmp_path, monkeypatch)
     again = diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
     assert calls == [] and _strip(again.data) == _strip(ref.data)
     assert again.data["timing"]["fits_resumed"] == 3 + 2 + 2  # three singles, two halves per stability split
+    # the same file as another machine's image would write it (other JAX): read only with the opt-in
+    from ddc import nn
+    from ddc.gap.checkpoint import fingerprint_of
+
+    meta = nn.load_metadata(ck)
+    meta["parts"]["versions"]["jax"] = "0.0.1-elsewhere"
+    nn.save(ck, dict(nn.load(ck)), metadata=meta | {"fingerprint": fingerprint_of(meta["parts"])})
+    calls.clear()
+    other = diagnose(PEND, [log], _cfg(**kw), checkpoint=ck, resume_any_version=True)
+    assert calls == [] and _strip(other.data) == _strip(ref.data)
+    assert other.data["timing"]["fits_resumed_other_versions"] == 7
+    assert any("jax 0.0.1-elsewhere in the checkpoint" in n for n in other.data["notes"]), other.data["notes"]
 
 
 def test_map_threads_returns_every_item_and_raises_a_fits_error():
@@ -345,6 +357,17 @@ def test_cli_writes_json_and_html(tmp_path):
     one = json.loads((out / "diagnosis.json").read_text())
     assert one["config"]["refine_starts"] == 1 and one["timing"]["fits_resumed"] == 0
     assert any("option refine_starts (3 in the checkpoint, 1 here)" in n for n in one["notes"]), one["notes"]
+    # --resume-any-version reaches the store: that file, as another machine's image would write it, is read
+    from ddc import nn
+    from ddc.gap.checkpoint import CHECKPOINT_NAME, fingerprint_of
+
+    ck = out / CHECKPOINT_NAME
+    meta = nn.load_metadata(ck)
+    meta["parts"]["versions"]["numpy"] = "0.0.1-elsewhere"
+    nn.save(ck, dict(nn.load(ck)), metadata=meta | {"fingerprint": fingerprint_of(meta["parts"])})
+    assert main(argv + ["--refine-starts", "1", "--resume-any-version"]) == 0
+    other = json.loads((out / "diagnosis.json").read_text())
+    assert other["timing"]["fits_resumed_other_versions"] >= 2 and other["ranking"] == one["ranking"]
     # --numerics-correct too (off by default; its own folder, as DIR is re-read below)
     assert data["config"]["numerics_correct"] is False
     nc_out = tmp_path / "nc"
