@@ -191,8 +191,7 @@ class Plant:
         self.chunk, self.chunk1, self.k = int(chunk), int(chunk1), int(jac_cols)
         # static effect data
         self.gain0 = np.asarray(m.actuator_gainprm[:, 0], float)
-        self.fixed_gain = np.array([int(m.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED)
-                                    and abs(self.gain0[a]) > 0 for a in range(self.nu)], bool)
+        self.fixed_gain = np.asarray(sz["act_fixed"], bool)  # where a force offset maps to a ctrl offset
         self.affine_bias = np.array([int(m.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
                                      for a in range(self.nu)], bool)
         self.bl_act = np.array([a for a in range(self.nu) if sz["bl_ok"][a]], int)
