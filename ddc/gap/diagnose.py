@@ -1833,21 +1833,21 @@ def _signature(m, ds, onestep_nom, onestep_eff):
 def _free_idx(lay, eff) -> np.ndarray:
     """The entries of θ an effect's fit moves: all of its own, except those the model's structure makes
     inert (a gain, limit or offset on an actuator that produces no force, an offset on one whose
-    gain is not fixed: the simulator ignores it; backlash where there is no geared joint)."""
+    gain is not fixed: the simulator ignores it; backlash, gap and rotor, where there is no geared
+    joint; the pulse slots beyond the events found)."""
     idx = lay.indices(eff)
-    keep = {"actuator_gain": "act_live", "actuator_saturation": "act_live", "actuator_bias": "act_fixed"}.get(eff)
-    if keep and keep in lay.sizes:  # layouts of diagnoses written before the masks were stored keep all
-        idx = idx[np.asarray(lay.sizes[keep], bool)]
-    if eff == "backlash":
-        nu = lay.sizes["nu"]
-        ok = [a for a in range(nu) if lay.sizes["bl_ok"][a]]
-        s = lay.slices[eff].start
-        idx = np.array([s + a for a in ok] + [s + nu + a for a in ok], int)
-    elif eff == "external_disturbance":
-        nv = lay.sizes["nv"]
-        s = lay.slices[eff].start
-        idx = np.array([s + k * (nv + 2) + j for k in range(lay.sizes["n_events"]) for j in range(nv + 2)], int)
-    return idx
+    sz = lay.sizes
+    if eff in ("actuator_gain", "actuator_saturation"):
+        keep = sz.get("act_live")  # layouts of diagnoses written before the masks were stored keep all
+    elif eff == "actuator_bias":
+        keep = sz.get("act_fixed")
+    elif eff == "backlash":  # θ holds the nu gaps, then the nu rotor inertias
+        keep = np.concatenate([sz["bl_ok"], sz["bl_ok"]])
+    elif eff == "external_disturbance":  # K_EVENTS slots of (a force per dof, centre, width)
+        keep = np.arange(len(idx)) < sz["n_events"] * (sz["nv"] + 2)
+    else:
+        keep = None
+    return idx if keep is None else idx[np.asarray(keep, bool)]
 
 
 def _fit_disturbance(plant, lay, ds, events, w_ho, ho, e0, err2_0, fcfg):
