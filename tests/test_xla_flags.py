@@ -35,7 +35,7 @@ def test_apply_gives_the_cpu_pool_one_worker_more_than_the_cores():
     assert env["PJRT_NPROC"] == "8"
 
 
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="the deadlock needs a pool of >= 2 workers")
+@pytest.mark.skipif(_xla_flags.cpu_cores() < 2, reason="the deadlock needs a pool of >= 2 workers")
 def test_threads_in_batched_lapack_calls_do_not_deadlock_after_import_ddc():
     """Two Python threads, each running a jitted vmapped triangular solve or Cholesky (what two
     concurrent candidate fits do inside MJX's solver). With XLA's default pool (one worker per core)
@@ -64,7 +64,7 @@ def test_threads_in_batched_lapack_calls_do_not_deadlock_after_import_ddc():
     env = {k: v for k, v in os.environ.items() if k not in ("PJRT_NPROC", "DDC_KEEP_XLA_FLAGS")}
     env["JAX_PLATFORMS"] = "cpu"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-    cores = len(os.sched_getaffinity(0))
+    cores = _xla_flags.cpu_cores()
     assert out.stdout.split("\n")[-2] == f"[40, 40] {cores + 1} {cores}", (out.stdout, out.stderr[-2000:])
 
 
