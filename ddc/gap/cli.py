@@ -47,6 +47,10 @@ def _add_diagnose(sub):
     p.add_argument("--numerics-correct", action="store_true",
                    help="take the model timestep's own error (the model at its step against the model at a "
                         "quarter of it, from the logged starts and controls) out of the fitted targets")
+    p.add_argument("--no-adequacy-fallback", action="store_true",
+                   help="when the top-scored candidate leaves more than 5 noise floors, answer 'unexplained' "
+                        "even if a lower-scored significant candidate explains the held-out windows down to "
+                        "the noise (the rule before the fallback)")
     p.add_argument("--no-blackbox", action="store_true", help="skip the GRU black-box model")
     p.add_argument("--resample", action="store_true", help="resample jittery time axes onto a uniform grid")
     p.add_argument("--no-html", action="store_true", help="write diagnosis.json only")
@@ -82,6 +86,8 @@ def run_diagnose(args) -> int:
         kw["backlash_scan"] = args.backlash_scan
     if args.numerics_correct:
         kw["numerics_correct"] = True
+    if getattr(args, "no_adequacy_fallback", False):
+        kw["adequacy_fallback"] = False
     try:  # a bad option value (DiagnoseConfig's ValueError) is reported like a bad log
         cfg = DiagnoseConfig(window_s=args.window, heldout_fraction=args.heldout, blackbox=not args.no_blackbox,
                              mapping=args.map, resample=args.resample, progress=not args.quiet, seed=args.seed, **kw)

@@ -118,7 +118,16 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   17.9). ``decision["partial"]`` keeps the candidate, its shrink and its ratio. Between
   ``adequacy_ratio`` and a larger ``inadequate_ratio`` the answer is named with a "partial"
   caution instead. On hardware logs, whose noise floor counts only the sensor noise, almost every
-  answer is then ``"unexplained"``: read ``partial`` and the ranking there.
+  answer is then ``"unexplained"``: read ``partial`` and the ranking there. With
+  ``adequacy_fallback``, a top-scored candidate above ``adequacy_ratio`` gives way to the best-scored
+  significant candidate at or below it, if there is one, before any of these checks: a candidate
+  that explains the held-out windows down to the noise is named instead of "unexplained" because
+  another one scores higher (spot-39-012: a trunk COM offset at 0.41 floors lost the score to
+  Coulomb friction at 11.5 by 0.005, the complexity penalty, and the answer was "unexplained").
+  ``decision["adequacy_fallback"]`` records the candidate passed over. On by default: redecided
+  over the 1946 stored benchmark diagnoses it changes 11 answers, all toward the truth (that
+  single, and ten doubles named by both or one of their effects instead of "unexplained"), and no
+  gap-free or not-in-library case (``docs/gap.md``, step 8).
 * Alternatives: a named answer lists the candidates of its kind (singles or pairs) with at least
   ``min_shrink`` that it does not beat on the held-out windows (one-sided sign-flip p of its
   window errors against theirs ≥ ``alternative_alpha``, 0.05), in ``decision["alternatives"]`` and
@@ -249,6 +258,11 @@ class DiagnoseConfig:
       a stretched look-alike and the answer is ``"unexplained"``. Above ``inadequate_ratio`` noise
       floors the answer is ``"unexplained"`` wherever its fit lies (``decision["partial"]`` keeps
       the candidate; between the two ratios it is named with a "partial" caution); 0 turns that off.
+    adequacy_fallback: when the top-scored significant candidate leaves more than
+      ``adequacy_ratio`` noise floors, name the best-scored significant candidate that leaves at
+      most that many instead (module docstring); its stability refits then decide as for any
+      answer. False: adequacy is checked on the top-scored candidate alone (the rule before
+      ``adequacy_fallback`` existed).
     localized_ratio, localized_min_windows, localized_alpha: the localized-evidence rule (module
       docstring), applied only when no candidate passes the family test; ``localized_ratio = 0``
       turns it off.
@@ -316,6 +330,7 @@ class DiagnoseConfig:
     bound_tol: float = 0.02
     min_pair_residual_gain: float = 0.5
     inadequate_ratio: float = 5.0
+    adequacy_fallback: bool = True
     localized_ratio: float = 10.0
     localized_min_windows: int = 1
     localized_alpha: float = 0.05
@@ -947,7 +962,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
                 "alternatives": dec["alternatives"], "partial": dec["partial"], "focus": dec["focus"],
-                "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
+                "adequacy_fallback": dec["adequacy_fallback"], "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -1056,7 +1071,9 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                      f"{cfg.bound_tol} of a prior-box edge other than neutral is 'unexplained' "
                      f"(a stretched look-alike), otherwise a 'partial' caution"
                      + (f"; an answer above {cfg.inadequate_ratio:g} is 'unexplained' wherever its fit lies "
-                        f"(decision['partial'] keeps it)" if cfg.inadequate_ratio > 0 else "")),
+                        f"(decision['partial'] keeps it)" if cfg.inadequate_ratio > 0 else "")
+                     + (f"; a top candidate above {cfg.adequacy_ratio:g} gives way to the best-scored significant "
+                        f"candidate at or below it (adequacy fallback)" if cfg.adequacy_fallback else "")),
         "stability": (f"the named single effect{' or pair' if cfg.stability_pairs else ''} refitted on the slow and "
                       f"the fast half of the training windows" + (" (and a joint or actuator effect on the low- and "
                                                                    "the high-position half)"
@@ -1339,6 +1356,12 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
             loc["significant"], loc["evidence"] = True, "localized"
             cands = [loc]
     best = max(cands, key=lambda r: r["score"], default=None)
+    fallback = None
+    if cfg.adequacy_fallback and best is not None and _rr(best) > cfg.adequacy_ratio:
+        adequate = [r for r in cands if _rr(r) <= cfg.adequacy_ratio]
+        if adequate:
+            fallback = {"effect": best["effect"], "score": best["score"], "residual_ratio": _rr(best)}
+            best = max(adequate, key=lambda r: r["score"])
     focus_info = None
     if (best is None and not (bb and bb["significant"]) and gap0 <= cfg.unexplained_floor_ratio * floor
             and cfg.focus_alpha > 0 and focus is not None):
@@ -1405,6 +1428,10 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         else:
             reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%} (adjusted p = "
                       f"{best['p_adjusted']:.2g}, score {best['score']:.3f})")
+        if fallback:
+            reason += (f"; {fallback['effect']} scores higher ({fallback['score']:.3f}) but its typical held-out "
+                       f"window error stays {fallback['residual_ratio']:.3g}x the noise floor (> "
+                       f"{cfg.adequacy_ratio:g}), {best['effect']}'s {_rr(best):.3g}x (adequacy fallback)")
         if _rr(best) > cfg.adequacy_ratio:
             reason += (f"; partial: its typical held-out window error stays {_rr(best):.3g}x the noise "
                        f"floor (> {cfg.adequacy_ratio:g}), so more than this effect is missing")
@@ -1425,10 +1452,13 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     # best_effect whenever an effect is named)
     ranked = sorted(singles + pairs, key=lambda r: (not r["significant"], -(
         r["focus"]["score"] if r.get("evidence") == "focused" else r["score"])))
+    if fallback and best_effect == best["effect"]:
+        ranked.remove(best)
+        ranked.insert(0, best)
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives,
-            "partial": partial, "focus": focus_info}
+            "partial": partial, "focus": focus_info, "adequacy_fallback": fallback}
 
 
 def _rr(r: dict) -> float:
@@ -1789,7 +1819,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["verdict"] = dec["verdict"]
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True, alternatives=dec["alternatives"],
-                            partial=dec["partial"], focus=dec["focus"],
+                            partial=dec["partial"], focus=dec["focus"], adequacy_fallback=dec["adequacy_fallback"],
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None

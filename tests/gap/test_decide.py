@@ -80,6 +80,50 @@ def test_stretched_inadequate_answer_is_unexplained():
     assert dec["best_effect"] == "armature"
 
 
+def test_adequacy_fallback_names_the_best_adequate_candidate():
+    # spot-39-012's shape: the top score leaves 11.5 noise floors, a candidate with more parameters
+    # (so a lower score) explains the held-out windows down to 0.4 floors
+    def cands():
+        top = entry("joint_coulomb_friction", np.full(N, 11.5), {"joint_coulomb_friction[j]": 0.5}, n_params=1)
+        good = entry("com_offset", np.full(N, 0.4), {f"com_offset[b.{i}]": 0.01 for i in range(12)}, n_params=12)
+        worse = entry("armature", np.full(N, 3.0), {"armature[j]": 0.5}, n_params=13)
+        return top, good, worse
+
+    top, good, worse = cands()
+    assert top["score"] > good["score"] > worse["score"]
+    dec = run([top, good, worse], cfg=DiagnoseConfig(adequacy_fallback=False))  # the rule before
+    assert dec["best_effect"] == "unexplained" and dec["partial"]["effect"] == "joint_coulomb_friction"
+    assert dec["adequacy_fallback"] is None
+    top, good, worse = cands()
+    dec = run([top, good, worse])  # on by default
+    # the best-scored adequate one, not merely any adequate one; the passed-over candidate is kept
+    assert dec["best_effect"] == "com_offset" and dec["best"] is good and dec["partial"] is None
+    assert dec["adequacy_fallback"]["effect"] == "joint_coulomb_friction"
+    assert dec["adequacy_fallback"]["residual_ratio"] == pytest.approx(11.5)
+    assert "adequacy fallback" in dec["reason"] and "11.5x" in dec["reason"]
+    assert dec["ranked"][0] is good  # ranking[0] is the named answer
+    # the better-scored of two candidates is not adequate either: the next adequate one is named
+    top, good, worse = cands()
+    good["_e"] = np.full(N, 6.0)
+    good["gap_after"] = 6.0
+    good["shrink"] = 1 - 6.0 / float(E0.mean())
+    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    assert dec["best_effect"] == "armature" and dec["adequacy_fallback"]["effect"] == "joint_coulomb_friction"
+    top, _, _ = cands()
+    dec = run([top], cfg=DiagnoseConfig())
+    assert dec["best_effect"] == "unexplained" and dec["adequacy_fallback"] is None
+    # an adequate top is never passed over
+    top, good, worse = cands()
+    top["_e"] = np.full(N, 2.0)
+    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    assert dec["best_effect"] == "joint_coulomb_friction" and dec["adequacy_fallback"] is None
+    # a fallback answer that drifts is "unexplained" like any other
+    top, good, worse = cands()
+    good["stability"] = _record([0.1], [0.3], [0.01], [0.01])
+    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    assert dec["best"] is good and dec["best_effect"] == "unexplained" and "differs between" in dec["reason"]
+
+
 def test_gross_residual_is_unexplained_wherever_the_fit_lies():
     # well inside its box, 98.6 % shrink, but 5.5 noise floors left: a part of the gap, not its law
     r = entry("armature", np.full(N, 5.5), {"armature[j]": 0.5})

@@ -290,6 +290,29 @@ def test_stribeck_bursts_are_not_named_a_push(tmp_path):
     assert r["false_attribution"]["not_in_library"] == {"n": 1, "rate": 0.0}
 
 
+def test_cli_options_reach_the_config(tmp_path, monkeypatch):
+    """The CLI's switches become DiagnoseConfig fields (the diagnosis itself is stubbed out)."""
+    import importlib
+
+    from ddc.gap.cli import main
+
+    D = importlib.import_module("ddc.gap.diagnose")  # the module (ddc.gap.diagnose the attribute is the function)
+
+    seen = []
+
+    def stub(model, logs, cfg, **kw):
+        seen.append(cfg)
+        raise ValueError("stub")  # reported as a bad input: exit code 2, nothing written
+
+    monkeypatch.setattr(D, "diagnose", stub)
+    a = _log(tmp_path, "a", dur=2.0, seed=5)
+    base = ["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet"]
+    assert main(base) == 2
+    assert main(base + ["--no-adequacy-fallback", "--numerics-correct"]) == 2
+    assert seen[0].adequacy_fallback and not seen[0].numerics_correct
+    assert not seen[1].adequacy_fallback and seen[1].numerics_correct
+
+
 def test_cli_writes_json_and_html(tmp_path):
     from ddc.gap.cli import main
 
