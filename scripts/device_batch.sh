@@ -12,9 +12,10 @@
 #   GAP_CPP=2 gives each case two cores (half as many processes).
 # A case killed at the deadline keeps its finished fits (cases/<id>/diagnosis/fits_checkpoint.npz): a
 # later call resumes it, on a fresh machine too if .gapruns/<name> (cases_<name>.tgz unpacked here) is
-# carried; the logs, left out of the tarball, are regenerated (byte-identical). To finish such cases on
-# another machine (here: other JAX/Python than the device image), unpack the tarball over a root that has
-# the same logs and run gap_cases.sh there with GAP_RESUME_ANY_VERSION=1 at the same commit: the finished
+# carried; the logs, left out of the tarball, are regenerated (byte-identical on the same image only:
+# another image's logs differ in the last bits, and fits made on them are not resumed there). To finish such cases on
+# another machine (here: other JAX/Python than the device image), carry this machine's logs to the device
+# first (.gapruns/<name>), unpack the tarball over a root that has those same logs and run gap_cases.sh there with GAP_RESUME_ANY_VERSION=1 at the same commit: the finished
 # fits are read (their versions named in each diagnosis' notes) and only the rest are fitted.
 # -> $OUT/cases_<name>.tgz (labels, predictions, diagnoses and checkpoints, no logs), $OUT/timing.tgz, $OUT/*.log
 set -u
