@@ -103,24 +103,22 @@ def test_adequacy_fallback_names_the_best_adequate_candidate():
     assert "adequacy fallback" in dec["reason"] and "11.5x" in dec["reason"]
     assert dec["ranked"][0] is good  # ranking[0] is the named answer
     # the better-scored of two candidates is not adequate either: the next adequate one is named
-    top, good, worse = cands()
-    good["_e"] = np.full(N, 6.0)
-    good["gap_after"] = 6.0
-    good["shrink"] = 1 - 6.0 / float(E0.mean())
-    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    top, _, worse = cands()
+    good = entry("com_offset", np.full(N, 6.0), {f"com_offset[b.{i}]": 0.01 for i in range(12)}, n_params=12)
+    dec = run([top, good, worse])
     assert dec["best_effect"] == "armature" and dec["adequacy_fallback"]["effect"] == "joint_coulomb_friction"
     top, _, _ = cands()
-    dec = run([top], cfg=DiagnoseConfig())
+    dec = run([top])
     assert dec["best_effect"] == "unexplained" and dec["adequacy_fallback"] is None
     # an adequate top is never passed over
     top, good, worse = cands()
     top["_e"] = np.full(N, 2.0)
-    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    dec = run([top, good, worse])
     assert dec["best_effect"] == "joint_coulomb_friction" and dec["adequacy_fallback"] is None
     # a fallback answer that drifts is "unexplained" like any other
     top, good, worse = cands()
     good["stability"] = _record([0.1], [0.3], [0.01], [0.01])
-    dec = run([top, good, worse], cfg=DiagnoseConfig())
+    dec = run([top, good, worse])
     assert dec["best"] is good and dec["best_effect"] == "unexplained" and "differs between" in dec["reason"]
 
 
