@@ -31,6 +31,11 @@ if [ "${TIMING:-1}" = 1 ]; then
 fi
 ROOT=.gapruns/$NAME
 mkdir -p $ROOT
+# logs made on another image differ in the last bits (see above): say so when this call makes its own
+if ! compgen -G "$ROOT/seed*/cases/*/log.npz" > /dev/null; then
+  echo "device_batch: no logs carried in $ROOT: this machine generates them; fits made on them resume only on this image" \
+    | tee $OUT/WARNING_logs_generated_here.txt >&2
+fi
 GAP_CORE0=$c0 GAP_PROCS=$(( ($(nproc) - c0) / ${GAP_CPP:-1} )) timeout $(( end - SECONDS - 25 )) bash scripts/gap_cases.sh $ROOT \
   > $OUT/cases_driver_$NAME.log 2>&1
 wait
