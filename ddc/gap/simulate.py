@@ -4,10 +4,13 @@ A *window* starts at a logged state :math:`(q_k, \dot q_k)` at log step ``k`` an
 ctrl for ``W`` log steps; each log step is ``n_substeps`` MJX physics steps of
 ``h = dt_log / n_substeps``. Its prediction :math:`\hat y_{k+1..k+W}` (measured ``qpos`` + sensor
 bias, then measured ``qvel``) is compared with the log. Windows are ``vmap``-ed and processed in
-fixed-size chunks, so three compiled functions serve the whole diagnosis:
+fixed-size chunks, so two compiled functions serve the whole diagnosis:
 
-* :meth:`Plant.predict` — ``θ, windows → ŷ [N, W, ny]`` (+ full states, contacts, actuator force),
-* :meth:`Plant.predict1` — the same for ``W = 1`` (teacher-forced one-step, at every log step),
+* :meth:`Plant.predict` — ``θ, windows → ŷ [N, W, ny]`` (+ full states, contacts, actuator force);
+  with ``one_step=True`` the same compiled program runs only the first log step of each window
+  (teacher-forced one-step, at every log step): the number of steps is an argument of its loop,
+  so no second simulator program is compiled (that compile was about 8 % of a short diagnosis on
+  a 2-core CPU),
 * :meth:`Plant.residual_jac` — normalized residuals ``r [N, W, ny]`` and their Jacobian
   ``∂r/∂s [N, W, ny, k]`` for ``θ = a + C s`` (forward mode, ``jax.jacfwd``; it also runs through
   the solver's ``while_loop`` in MJX's accurate mode). A candidate effect only changes the arrays
@@ -137,13 +140,13 @@ class Plant:
       W: window length in log steps.
       out_qpos: model qpos addresses of the measured position columns ``[nyq]``.
       out_qvel: model dof addresses of the velocity columns ``[nyv]``.
-      chunk: windows per compiled call; chunk1: windows per one-step call.
+      chunk: windows per compiled call (open loop, one-step pass and Jacobian alike).
       backlash_history_s: logged history [s] replayed before each window to set its gear-play state
         (``Hb = ceil(backlash_history_s / dt_log)`` steps; pass ``Hb`` to ``make_windows``).
     """
 
     def __init__(self, model: mujoco.MjModel, layout: Layout, dt_log: float, W: int, out_qpos, out_qvel,
-                 *, chunk: int = 32, chunk1: int = 512, jac_cols: int = 2, jac_mode: str = "accurate",
+                 *, chunk: int = 32, jac_cols: int = 2, jac_mode: str = "accurate",
                  backlash_history_s: float = 1.0):
         self.layout = layout
         self.notes: list[str] = []
@@ -188,7 +191,7 @@ class Plant:
         self.Ph = int(math.ceil(tau_max / self.dt)) + 2
         # logged history that replays the gear play before each window (see _sim), 1 s
         self.Hb = int(math.ceil(backlash_history_s / self.dt)) if any(layout.sizes["bl_ok"]) else 0
-        self.chunk, self.chunk1, self.k = int(chunk), int(chunk1), int(jac_cols)
+        self.chunk, self.k = int(chunk), int(jac_cols)
         # static effect data
         self.gain0 = np.asarray(m.actuator_gainprm[:, 0], float)
         self.fixed_gain = np.asarray(sz["act_fixed"], bool)  # where a force offset maps to a ctrl offset
@@ -230,7 +233,9 @@ class Plant:
         return f
 
     # ------------------------------------------------------------------ one window
-    def _sim(self, theta, qpos0, qvel0, uhist, t0, qhist, vhist, chist, W: int, mx=None):
+    def _sim(self, theta, qpos0, qvel0, uhist, t0, qhist, vhist, chist, W: int, mx=None, nsteps=None):
+        """One window: ``W`` log steps from its logged start; with ``nsteps`` (a traced scalar) only
+        the first ``nsteps`` are simulated and the rest repeat the last state."""
         L = self.layout.slices
         th = lambda e: theta[L[e]]
         mx = self.mx if mx is None else mx
@@ -328,13 +333,15 @@ class Plant:
             d = mjx.step(model, d)
             return (d, p, wm, acc), None
 
+        def outputs(d):
+            con = d._impl.contact.dist if hasattr(d, "_impl") else d.contact.dist
+            ncon = jnp.sum(con < 1e-4) if con.shape[0] else jnp.zeros((), jnp.int32)
+            return d.qpos, d.qvel, ncon, d.actuator_force if nu else jnp.zeros(0)
+
         def logstep(carry, kk):
             a = (kk * n + jnp.arange(n)) * h
             carry, _ = lax.scan(substep, carry, a)
-            d = carry[0]
-            con = d._impl.contact.dist if hasattr(d, "_impl") else d.contact.dist
-            ncon = jnp.sum(con < 1e-4) if con.shape[0] else jnp.zeros((), jnp.int32)
-            return carry, (d.qpos, d.qvel, ncon, d.actuator_force if nu else jnp.zeros(0))
+            return carry, outputs(carry[0])
 
         if nbl:
             # The play at the window start is not logged: replay it over the Hb logged steps before
@@ -364,7 +371,22 @@ class Plant:
             carry0 = (d, jnp.where(active, p0, 0.0), jnp.where(active, wm0, qvel0[idf]), acc0)
         else:
             carry0 = (d, jnp.zeros(0), jnp.zeros(0), jnp.zeros(0))
-        _, (qs, vs, ncon, af) = lax.scan(logstep, carry0, jnp.arange(W))
+        if nsteps is None:
+            _, (qs, vs, ncon, af) = lax.scan(logstep, carry0, jnp.arange(W))
+        else:
+            # a loop of nsteps (not batched over windows, so under vmap it stays a loop of that
+            # length) into [W, ...] buffers; the steps after it repeat the last state
+            proto = jax.eval_shape(lambda c: outputs(c[0]), carry0)
+            bufs0 = tuple(jnp.zeros((W,) + o.shape, o.dtype) for o in proto)
+
+            def body(c):
+                k, carry, bufs = c
+                carry, out = logstep(carry, k)
+                return k + 1, carry, tuple(lax.dynamic_update_index_in_dim(b, o, k, 0) for b, o in zip(bufs, out))
+
+            _, _, bufs = lax.while_loop(lambda c: c[0] < nsteps, body, (jnp.zeros((), jnp.int32), carry0, bufs0))
+            keep = jnp.arange(W) < nsteps
+            qs, vs, ncon, af = (jnp.where(keep.reshape((W,) + (1,) * (b.ndim - 1)), b, b[nsteps - 1]) for b in bufs)
         yq = qs[:, self.out_qpos] + sb[self.out_qpos][None, :]
         yv = vs[:, self.out_qvel]
         return jnp.concatenate([yq, yv], 1), {"qpos": qs, "qvel": vs, "ncon": ncon, "afrc": af}
@@ -373,15 +395,12 @@ class Plant:
     def _jit(self):
         W = self.W
 
-        def batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, Wn, mx=None):
-            return jax.vmap(lambda q, v, u, t, a, b, c: self._sim(theta, q, v, u, t, a, b, c, Wn, mx))(
+        def batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, Wn, mx=None, nsteps=None):
+            return jax.vmap(lambda q, v, u, t, a, b, c: self._sim(theta, q, v, u, t, a, b, c, Wn, mx, nsteps))(
                 qpos0, qvel0, uhist, t0, qh, vh, ch)
 
-        def fwd(theta, qpos0, qvel0, uhist, t0, qh, vh, ch):
-            return batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, W)
-
-        def fwd1(theta, qpos0, qvel0, uhist, t0, qh, vh, ch):
-            return batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, 1)
+        def fwd(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, nsteps):
+            return batch(theta, qpos0, qvel0, uhist, t0, qh, vh, ch, W, nsteps=nsteps)
 
         def rj(a, C, s, qpos0, qvel0, uhist, t0, qh, vh, ch, y, mask, wsq, sig):
             def r(s):
@@ -391,7 +410,6 @@ class Plant:
             return jax.jacfwd(r, has_aux=True)(s)
 
         self._fwd = jax.jit(fwd)
-        self._fwd1 = jax.jit(fwd1)
         self._rj = jax.jit(rj)
 
     def _chunks(self, w: Windows, size: int):
@@ -400,19 +418,25 @@ class Plant:
             yield s, c.n, _pad(c, size)
 
     def predict(self, theta, w: Windows, *, one_step: bool = False):
-        """``(ŷ [N, W, ny], aux)`` for windows ``w`` at parameters ``theta`` (numpy, chunked)."""
+        """``(ŷ [N, W, ny], aux)`` for windows ``w`` at parameters ``theta`` (numpy, chunked).
+
+        ``one_step=True``: ``ŷ [N, 1, ny]``, the first log step of each window only (``w`` may hold
+        windows of any length ``≥ 1``; controls past the first step are not used)."""
         theta = jnp.asarray(theta, float)
-        f, size = (self._fwd1, self.chunk1) if one_step else (self._fwd, self.chunk)
+        Wn = 1 if one_step else self.W
+        nsteps = jnp.asarray(Wn, jnp.int32)
         ys, aux = [], {"qpos": [], "qvel": [], "ncon": [], "afrc": []}
-        for _, k, c in self._chunks(w, size):
-            uh = c.uhist[:, : self.Ph + 1] if one_step else c.uhist
-            y, a = f(theta, jnp.asarray(c.qpos0), jnp.asarray(c.qvel0), jnp.asarray(uh), jnp.asarray(c.t0),
-                     jnp.asarray(c.qhist), jnp.asarray(c.vhist), jnp.asarray(c.chist))
-            ys.append(np.asarray(y)[:k])
+        for _, k, c in self._chunks(w, self.chunk):
+            uh = c.uhist
+            if one_step:  # the one program takes W steps of controls; the steps past the first are skipped
+                uh = uh[:, : self.Ph + 1]
+                uh = np.concatenate([uh, np.repeat(uh[:, -1:], self.W - 1, axis=1)], axis=1)  # [n, Ph + W, nu]
+            y, a = self._fwd(theta, jnp.asarray(c.qpos0), jnp.asarray(c.qvel0), jnp.asarray(uh), jnp.asarray(c.t0),
+                             jnp.asarray(c.qhist), jnp.asarray(c.vhist), jnp.asarray(c.chist), nsteps)
+            ys.append(np.asarray(y)[:k, :Wn])
             for key in aux:
-                aux[key].append(np.asarray(a[key])[:k])
+                aux[key].append(np.asarray(a[key])[:k, :Wn])
         if not ys:
-            Wn = 1 if one_step else self.W
             return np.zeros((0, Wn, self.ny)), {k: np.zeros((0,)) for k in aux}
         return np.concatenate(ys, 0), {k: np.concatenate(v, 0) for k, v in aux.items()}
 

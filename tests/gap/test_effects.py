@@ -137,6 +137,32 @@ def test_delay_of_k_steps_shifts_ctrl_by_k(setup, k):
     np.testing.assert_allclose(aux["afrc"][1, :, 0], U[s - k:s - k + W, 0], atol=1e-10)
 
 
+def test_one_step_is_the_open_loops_first_step_from_the_same_program(setup):
+    """``predict(one_step=True)`` runs the open loop's compiled program for one log step: its first
+    step equals the open loop's (delay, dry friction and gear play active), from windows of W steps
+    or of one (as ``Dataset.steps`` makes them), and it compiles nothing new."""
+    m, lay, plant, U = setup
+    lg = simulate_log(PEND, U, DT)
+    w = _windows(lg, U, plant)
+    th = _theta(lay, actuator_delay=1.5 * DT, joint_coulomb_friction=0.1)
+    th[lay.slices["backlash"].start] = 0.03
+    ys, aux = _pred(plant, th, w)
+    compiled = plant._fwd._cache_size()
+    y1, a1 = plant.predict(th, w, one_step=True)
+    y = np.concatenate([lg["qpos"], lg["qvel"]], 1)
+    w1 = make_windows(lg["qpos"], lg["qvel"], U, lg["time"], y, np.ones_like(y), np.array([0, 40, 90, 150]), 1,
+                      plant.Ph, plant.Hb)
+    y1b, a1b = plant.predict(th, w1, one_step=True)
+    assert y1.shape == (w.n, 1, ys.shape[2]) and y1b.shape == y1.shape
+    assert np.abs(ys[:, 0] - ys[:, -1]).max() > 1e-3  # the open loop moves on after its first step
+    np.testing.assert_allclose(y1[:, 0], ys[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(y1b, y1, rtol=0, atol=1e-12)
+    for k in aux:
+        np.testing.assert_allclose(a1[k][:, 0], aux[k][:, 0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a1b[k], a1[k], rtol=0, atol=1e-12)
+    assert plant._fwd._cache_size() == compiled
+
+
 def test_delay_is_continuous_in_tau(setup):
     m, lay, plant, U = setup
     lg = simulate_log(PEND, U, DT)
