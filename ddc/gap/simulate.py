@@ -235,7 +235,8 @@ class Plant:
     # ------------------------------------------------------------------ one window
     def _sim(self, theta, qpos0, qvel0, uhist, t0, qhist, vhist, chist, W: int, mx=None, nsteps=None):
         """One window: ``W`` log steps from its logged start; with ``nsteps`` (a traced scalar) only
-        the first ``nsteps`` are simulated and the rest repeat the last state."""
+        the first ``nsteps`` are simulated, and the output rows after them are zero (callers slice
+        them off)."""
         L = self.layout.slices
         th = lambda e: theta[L[e]]
         mx = self.mx if mx is None else mx
@@ -375,7 +376,7 @@ class Plant:
             _, (qs, vs, ncon, af) = lax.scan(logstep, carry0, jnp.arange(W))
         else:
             # a loop of nsteps (not batched over windows, so under vmap it stays a loop of that
-            # length) into [W, ...] buffers; the steps after it repeat the last state
+            # length) into [W, ...] buffers
             proto = jax.eval_shape(lambda c: outputs(c[0]), carry0)
             bufs0 = tuple(jnp.zeros((W,) + o.shape, o.dtype) for o in proto)
 
@@ -384,9 +385,8 @@ class Plant:
                 carry, out = logstep(carry, k)
                 return k + 1, carry, tuple(lax.dynamic_update_index_in_dim(b, o, k, 0) for b, o in zip(bufs, out))
 
-            _, _, bufs = lax.while_loop(lambda c: c[0] < nsteps, body, (jnp.zeros((), jnp.int32), carry0, bufs0))
-            keep = jnp.arange(W) < nsteps
-            qs, vs, ncon, af = (jnp.where(keep.reshape((W,) + (1,) * (b.ndim - 1)), b, b[nsteps - 1]) for b in bufs)
+            _, _, (qs, vs, ncon, af) = lax.while_loop(lambda c: c[0] < nsteps, body,
+                                                      (jnp.zeros((), jnp.int32), carry0, bufs0))
         yq = qs[:, self.out_qpos] + sb[self.out_qpos][None, :]
         yv = vs[:, self.out_qvel]
         return jnp.concatenate([yq, yv], 1), {"qpos": qs, "qvel": vs, "ncon": ncon, "afrc": af}

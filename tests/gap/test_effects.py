@@ -29,7 +29,7 @@ def setup():
     return m, lay, plant, U
 
 
-def _windows(lg, U, plant, starts=(0, 40, 90, 150)):
+def _windows(lg, U, plant, starts=(0, 40, 90, 150), W=W):
     y = np.concatenate([lg["qpos"], lg["qvel"]], 1)
     return make_windows(lg["qpos"], lg["qvel"], U, lg["time"], y, np.ones_like(y), np.array(starts), W,
                         plant.Ph, plant.Hb)
@@ -149,9 +149,7 @@ def test_one_step_is_the_open_loops_first_step_from_the_same_program(setup):
     ys, aux = _pred(plant, th, w)
     compiled = plant._fwd._cache_size()
     y1, a1 = plant.predict(th, w, one_step=True)
-    y = np.concatenate([lg["qpos"], lg["qvel"]], 1)
-    w1 = make_windows(lg["qpos"], lg["qvel"], U, lg["time"], y, np.ones_like(y), np.array([0, 40, 90, 150]), 1,
-                      plant.Ph, plant.Hb)
+    w1 = _windows(lg, U, plant, W=1)
     y1b, a1b = plant.predict(th, w1, one_step=True)
     assert y1.shape == (w.n, 1, ys.shape[2]) and y1b.shape == y1.shape
     assert np.abs(ys[:, 0] - ys[:, -1]).max() > 1e-3  # the open loop moves on after its first step
