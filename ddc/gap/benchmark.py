@@ -501,54 +501,9 @@ def _excite(system: System, m: mujoco.MjModel, rng: np.random.Generator, N: int)
         for a in steer:
             u[:, a] = 0.5 * (hi[a] + lo[a]) + 0.5 * (hi[a] - lo[a]) * st
         return np.clip(u, lo, hi), None
-    if system.excitation == "car_drift":
-        return _car_drift(m, rng, N, dt, lo, hi), None
     if system.excitation == "spot":
         return None, _spot_controller(m, rng, N, dt)
     raise ValueError(f"unknown excitation {system.excitation!r}")
-
-
-def _car_drift(m: mujoco.MjModel, rng: np.random.Generator, N: int, dt: float, lo, hi) -> np.ndarray:
-    """The car's ``"car_drift"`` excitation ``[N, nu]``: the ``"car"`` cruise (a slow random throttle
-    at up to 0.6 of the drive command, a faster random steering) with full-command bursts laid over it.
-
-    Why the bursts: under a gentle throttle the rear wheels roll without slip and the drive torque
-    stays far below its limit, so the car's longitudinal motion is the first-order response
-    :math:`\\dot\\omega = k\\,k_v(\\omega_{cmd} - \\omega) / J_{eff}` of a velocity servo, and a drive gain
-    :math:`k`, a payload and wheel armature (both in :math:`J_{eff}`) are one parameter. A burst of
-    :math:`\\pm 1` command drives the torque into its force limit (where :math:`k` no longer acts) and
-    past the tyres' grip :math:`\\mu N` (where a payload acts through :math:`N`, armature does not), and
-    the negative bursts brake the car into reverse (a wheel speed sign change: dry friction against a
-    constant bias). Bursts last 0.3-0.8 s with 40 ms ramps, 1-2.5 s apart, two in three forward; the
-    steering keeps its random course through them, so some are taken in a turn (power-over drift).
-    """
-    names = P.actuator_names(m)
-    drive = [a for a, n in enumerate(names) if any(k in n for k in ("throttle", "drive"))]
-    steer = [a for a, n in enumerate(names) if any(k in n for k in ("steer", "servo"))]
-    T = N * dt
-    t = np.arange(N) * dt
-    base = P.multisine(rng, N, dt, [-1.0], [1.0], amplitude=0.9, f_min=0.05, f_max=0.5, rest_fraction=0.1)[:, 0]
-    thr = np.clip(0.35 + 0.65 * base, -1.0, 1.0)
-    st = P.multisine(rng, N, dt, [-1.0], [1.0], amplitude=0.8, f_min=0.1, f_max=1.0, rest_fraction=0.1)[:, 0]
-    burst = np.zeros(N)   # the burst's command in [-1, 1]
-    env = np.zeros(N)     # its weight against the cruise, 0..1
-    ramp = 0.04
-    tb = float(rng.uniform(0.8, 1.5))
-    while tb < T - 1.0:
-        w = float(rng.uniform(0.3, 0.8))
-        sgn = 1.0 if rng.random() < 2 / 3 else -1.0
-        e = np.clip(np.minimum((t - tb) / ramp, (tb + w - t) / ramp), 0.0, 1.0)
-        burst = np.where(e > env, sgn, burst)
-        env = np.maximum(env, e)
-        tb += w + float(rng.uniform(1.0, 2.5))
-    u = np.zeros((N, m.nu))
-    for a in drive:
-        cruise = thr * (0.6 if hi[a] > 10 else 1.0)  # a velocity drive's cruise stays at 0.6 of its top speed
-        x = (1 - env) * cruise + env * burst
-        u[:, a] = 0.5 * (hi[a] + lo[a]) + 0.5 * (hi[a] - lo[a]) * x
-    for a in steer:
-        u[:, a] = 0.5 * (hi[a] + lo[a]) + 0.5 * (hi[a] - lo[a]) * st
-    return np.clip(u, lo, hi)
 
 
 def _spot_controller(m: mujoco.MjModel, rng: np.random.Generator, N: int, dt: float):
