@@ -1,6 +1,7 @@
 import json, sys, glob, collections
+from pathlib import Path
 import numpy as np
-sys.path.insert(0, "/tmp/s33")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from carstats import stats
 from ddc.gap.benchmark import detectability
 root = sys.argv[1]; seeds = sys.argv[2].split(",")

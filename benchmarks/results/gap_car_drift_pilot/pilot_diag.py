@@ -3,13 +3,13 @@ actuator_gain, com_offset fits best under each excitation. Not a benchmark resul
 import json, sys, time
 from pathlib import Path
 from ddc import gap
-from ddc.gap.benchmark import resolve_asset_path
+from ddc.gap.benchmark import load_case
 root, exc, cid = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
 seed = cid.split("-")[1]
 cdir = root / f"{exc}_{seed}" / "cases" / cid
-case = json.load(open(cdir / "case.json"))
-model = resolve_asset_path(case["model"])
-logs = [gap.load_log(cdir / p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
+case = load_case(cdir)
+model = case["model"]
+logs = [gap.load_log(p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
 cfg = gap.DiagnoseConfig(progress=False, fit_workers=1,
                          effects=("body_mass", "armature", "actuator_gain", "com_offset"))
 t0 = time.time()

@@ -10,6 +10,6 @@ for s in seeds:
     labels = {}
     for spec in B.plan(["rc_car"], 20, s):
         g = B.generate_case(spec, out)
-        labels[spec.case_id] = g.labels if hasattr(g, "labels") else g
+        labels[spec.case_id] = g.labels
     json.dump(labels, open(out / "labels.json", "w"), default=str)
     print(s, "done", flush=True)

@@ -5,10 +5,9 @@ from pathlib import Path
 from ddc import gap
 from ddc.gap import benchmark as B
 cdir = Path(sys.argv[1])
-case = json.load(open(cdir / "case.json"))
-model = B.resolve_asset_path(case["model"])
-logs = [gap.load_log(cdir / p, model=model, mapping=case.get("mapping") or None) for p in case["logs"]]
-d = gap.diagnose(model, logs, gap.DiagnoseConfig(progress=False, fit_workers=1))
+case = B.load_case(cdir)
+logs = [gap.load_log(p, model=case["model"], mapping=case.get("mapping") or None) for p in case["logs"]]
+d = gap.diagnose(case["model"], logs, gap.DiagnoseConfig(progress=False, fit_workers=1))
 out = {"case": cdir.name, "ddc": gap.__file__, "best": d.best_effect, "wall_s": time.time() - t0,
        "timing": d.data.get("timing"), "ranking": [(r["effect"], r["shrink"]) for r in d.ranking[:5]]}
 print(json.dumps(out))
