@@ -47,6 +47,9 @@ def _add_diagnose(sub):
     p.add_argument("--numerics-correct", action="store_true",
                    help="take the model timestep's own error (the model at its step against the model at a "
                         "quarter of it, from the logged starts and controls) out of the fitted targets")
+    p.add_argument("--simex", action="store_true",
+                   help="correct each fit for the noise of its windows' measured initial states (SIMEX, three "
+                        "noise draws; about a third more fitting time; off by default)")
     p.add_argument("--no-adequacy-fallback", action="store_true",
                    help="when the top-scored candidate leaves more than 5 noise floors, answer 'unexplained' "
                         "even if a lower-scored significant candidate explains the held-out windows down to "
@@ -86,6 +89,8 @@ def run_diagnose(args) -> int:
         kw["backlash_scan"] = args.backlash_scan
     if args.numerics_correct:
         kw["numerics_correct"] = True
+    if getattr(args, "simex", False):
+        kw["simex"] = True
     if getattr(args, "no_adequacy_fallback", False):
         kw["adequacy_fallback"] = False
     try:  # a bad option value (DiagnoseConfig's ValueError) is reported like a bad log

@@ -238,7 +238,15 @@ class DiagnoseConfig:
       fit took 0.90x as long with it (its best start then needed one descent step instead of seven;
       ``benchmarks/results/gap_timing_backlash_scan/``); on the quadruped (also 180 starts) it is not
       measured. ``backlash_scan=0`` leaves it out.
-    simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``).
+    simex: correct the errors-in-variables bias from noisy window initial states (``ddc.gap.fit``,
+      three noise draws: about a third more Jacobians per fit). Off by default since the benchmark
+      of ``benchmarks/results/gap_simex_off/``: on 1166 stored pendulum/cartpole/arm fits of the true
+      effect the correction moved the estimate towards the truth in 43 % (in fewer than half at
+      every size of the correction), the uncorrected estimates' 95 % intervals covered the truth in
+      94.2 % of 634 fits, and on fresh seeds 48–50 turning it off changed no answer, lowered the
+      median parameter error and took 13 % off the median time per case. On the car it moved the
+      estimate towards the truth in 23 of 35 stored fits; the car's answers with it off are not
+      measured on a whole seed.
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
     complexity_effective: the penalty counts only the parameters that change the predictions
@@ -345,7 +353,7 @@ class DiagnoseConfig:
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
     numerics_correct: bool = False
-    simex: bool = True
+    simex: bool = False
     blackbox: bool = True
     blackbox_steps: int = 800
     blackbox_hidden: int = 32

@@ -31,6 +31,10 @@ error and half its size are added to the standard deviation. The step is a local
 correction: when it raises the training cost by more than twice what the Gauss–Newton model
 :math:`2 g^\top d + d^\top J^\top J d` predicts (+ 0.1 %), the cost is not quadratic there
 (backlash impacts, a saturation edge) and the uncorrected optimum is kept, with a warning.
+The diagnosis leaves it off by default (``DiagnoseConfig.simex``): on the withheld-effect
+benchmark the uncorrected estimates are not measurably biased (their sandwich intervals cover the
+truth at the nominal rate), and three draws only add Monte-Carlo noise to them
+(``benchmarks/results/gap_simex_off/``).
 
 Uncertainty
 -----------

@@ -308,9 +308,9 @@ def test_cli_options_reach_the_config(tmp_path, monkeypatch):
     a = _log(tmp_path, "a", dur=2.0, seed=5)
     base = ["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet"]
     assert main(base) == 2
-    assert main(base + ["--no-adequacy-fallback", "--numerics-correct"]) == 2
-    assert seen[0].adequacy_fallback and not seen[0].numerics_correct
-    assert not seen[1].adequacy_fallback and seen[1].numerics_correct
+    assert main(base + ["--no-adequacy-fallback", "--numerics-correct", "--simex"]) == 2
+    assert seen[0].adequacy_fallback and not seen[0].numerics_correct and not seen[0].simex
+    assert not seen[1].adequacy_fallback and seen[1].numerics_correct and seen[1].simex
 
 
 def test_cli_writes_json_and_html(tmp_path):
@@ -396,6 +396,15 @@ def test_cli_writes_json_and_html(tmp_path):
     nc_out = tmp_path / "nc"
     assert main([str(nc_out) if v == str(out) else v for v in argv] + ["--numerics-correct"]) == 0
     assert json.loads((nc_out / "diagnosis.json").read_text())["config"]["numerics_correct"] is True
+    # --simex too (off by default): only with it does a fit take its noise draws and record them
+    fitted = [r for r in data["ranking"] if r.get("fit")]
+    assert data["config"]["simex"] is False and fitted and all(r["fit"]["simex"] is None for r in fitted)
+    sx_out = tmp_path / "sx"
+    assert main([str(sx_out) if v == str(out) else v for v in argv] + ["--simex"]) == 0
+    sx = json.loads((sx_out / "diagnosis.json").read_text())
+    sx_fitted = [r for r in sx["ranking"] if r.get("fit")]
+    assert sx["config"]["simex"] is True and sx_fitted
+    assert all(len(r["fit"]["simex"]["mc_sd"]) == len(r["params"]) for r in sx_fitted)
     # the focused test is on by default, and runs only where the answer would otherwise be "none"
     assert data["decision"]["focus"] is None and "0.005" in data["decision"]["rules"]["focused"]
     # and the decision itself is re-derived from those files without refitting
