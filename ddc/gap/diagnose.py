@@ -245,8 +245,9 @@ class DiagnoseConfig:
       every size of the correction), the uncorrected estimates' 95 % intervals covered the truth in
       94.2 % of 634 fits, and on fresh seeds 48–50 turning it off changed no answer, lowered the
       median parameter error and took 13 % off the median time per case. On the car it moved the
-      estimate towards the truth in 23 of 35 stored fits; the car's answers with it off are not
-      measured on a whole seed.
+      estimate towards the truth in 23 of 35 stored fits; on seven car logs run both ways, turning
+      it off changed one answer (a drive gain became its look-alike, a payload) and took 0.79–0.88x
+      the time. The car's answers with it off are not measured on a whole seed.
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
     complexity_effective: the penalty counts only the parameters that change the predictions
