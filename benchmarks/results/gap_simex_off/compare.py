@@ -12,24 +12,20 @@ def load(d):
 
 
 def main(pairs):
-    tot = {k: {"single": 0, "n_single": 0, "fa_none": 0, "n_none": 0, "fa_nil": 0, "n_nil": 0, "perr": [], "wall": [],
+    tot = {k: {"single": 0, "n_single": 0, "fa_none": 0, "n_none": 0, "fa_nil": 0, "n_nil": 0, "perr": [],
                "walls": {}} for k in ("on", "off")}
     for on_dir, off_dir in pairs:
         runs = {"on": load(on_dir), "off": load(off_dir)}
         for k, (r, cs) in runs.items():
             t = tot[k]
-            for c in cs.values():
-                if c.get("error"):
-                    continue
-                t["wall"].append(c["wall_s"])
-                t["walls"][c["case"]] = c["wall_s"]
-                if c["kind"] == "single":
-                    t["n_single"] += 1
-                    t["single"] += c["predicted"] == c["truth"]
-            fa = r["false_attribution"]  # the scorer's own counts
+            t["walls"].update({c["case"]: c["wall_s"] for c in cs.values() if not c.get("error")})
+            # the scorer's own counts (rates x n)
+            t["n_single"] += r["single"]["n"]
+            t["single"] += int(round(r["single"]["top1"] * r["single"]["n"]))
             for key, kind in (("none", "none"), ("nil", "not_in_library")):
-                t[f"n_{key}"] += fa[kind]["n"]
-                t[f"fa_{key}"] += int(round(fa[kind]["rate"] * fa[kind]["n"]))
+                fa = r["false_attribution"][kind]
+                t[f"n_{key}"] += fa["n"]
+                t[f"fa_{key}"] += int(round(fa["rate"] * fa["n"]))
             t["perr"] += [x["rel_err"] for x in r["param_rel_error"]["cases"]]
         on, off = runs["on"][1], runs["off"][1]
         for cid in sorted(on):
@@ -43,7 +39,7 @@ def main(pairs):
     for k, t in tot.items():
         print(f"{k:3s}: single top-1 {t['single']}/{t['n_single']}, FA none {t['fa_none']}/{t['n_none']}, "
               f"FA not-in-library {t['fa_nil']}/{t['n_nil']}, median parameter error {np.median(t['perr']):.4f} "
-              f"(n={len(t['perr'])}), median wall per case {np.median(t['wall']):.1f} s")
+              f"(n={len(t['perr'])}), median wall per case {np.median(list(t['walls'].values())):.1f} s")
     common = sorted(set(tot["on"]["walls"]) & set(tot["off"]["walls"]))
     ratio = [tot["off"]["walls"][c] / tot["on"]["walls"][c] for c in common]
     print(f"wall off/on per case: median {np.median(ratio):.3f} over {len(common)} cases")
