@@ -1766,7 +1766,8 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()
     out["sd_slow"], out["sd_fast"] = sd[0].tolist(), sd[1].tolist()
-    out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
+    with np.errstate(over="ignore"):  # sds of parameters without effect are float max: z = 0, no warning
+        out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
     out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
     return out
 

@@ -655,3 +655,38 @@ def test_complexity_penalty_counts_only_the_parameters_that_change_the_predictio
     assert go(com(n_effective=2), DiagnoseConfig(complexity_effective=False))["best_effect"] == "sensor_bias"
     # an all-effective COM offset is charged its six parameters either way
     assert go(com(n_effective=6))["best_effect"] == "sensor_bias"
+
+
+def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warning(monkeypatch):
+    """A parameter with no effect on the halves' windows gets an sd of float max from the fit;
+    its drift z is 0 (no evidence either way), computed without an overflow warning (rc_car-40-004
+    printed one per such record), and the parameters with an effect keep
+    z = |Δ_slow − Δ_fast| / sqrt(sd_slow² + sd_fast²)."""
+    import importlib
+    import warnings
+    from types import SimpleNamespace
+
+    D = importlib.import_module("ddc.gap.diagnose")  # the package re-exports a function of that name
+
+    big = np.finfo(float).max
+    halves = {0: ([0.20, 0.0], [0.03, big]), 1: ([0.26, 0.0], [0.04, big])}  # slow, fast: theta, sd
+    calls = iter((0, 1))
+
+    def fake_fit(*a, **k):
+        th, sd = halves[next(calls)]
+        return SimpleNamespace(theta=np.array(th), sd=np.array(sd))
+
+    monkeypatch.setattr(D, "fit_candidate", fake_fit)
+    lay = SimpleNamespace(names=["a", "b"], neutral=np.zeros(2), slices={}, index={})
+    fr = SimpleNamespace(name="actuator_gain", effects=("actuator_gain",), idx=np.array([0, 1]),
+                         theta=np.array([0.23, 0.0]), sd=np.array([0.02, big]), s=0)
+    n = 6
+    w = SimpleNamespace(y=np.arange(n * 3 * 2, dtype=float).reshape(n, 3, 2), mask=np.ones((n, 3, 2)), n=n,
+                        take=lambda sel: sel)
+    ds = SimpleNamespace(dims=["qpos:j", "qvel:j"], sig=np.ones(2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = D._regime_stability(None, lay, fr, w, ds, None, 0.0, 0)
+    assert rec["z"][1] == 0.0
+    assert rec["z"][0] == pytest.approx(0.06 / 0.05)
+    assert rec["slow"] == [0.20, 0.0] and rec["fast"] == [0.26, 0.0]
