@@ -670,10 +670,10 @@ def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warnin
 
     big = np.finfo(float).max
     halves = {0: ([0.20, 0.0], [0.03, big]), 1: ([0.26, 0.0], [0.04, big])}  # slow, fast: theta, sd
-    calls = iter((0, 1))
 
-    def fake_fit(*a, **k):
-        th, sd = halves[next(calls)]
+    def fake_fit(plant, lay, name, effects, idx, windows, *a, **k):
+        # the windows' speeds rise with their index (y below), so the slow half holds window 0
+        th, sd = halves[0 if 0 in windows else 1]
         return SimpleNamespace(theta=np.array(th), sd=np.array(sd))
 
     monkeypatch.setattr(D, "fit_candidate", fake_fit)
