@@ -247,7 +247,8 @@ class DiagnoseConfig:
       median parameter error and took 13 % off the median time per case. On the car it moved the
       estimate towards the truth in 23 of 35 stored fits; on seven car logs run both ways, turning
       it off changed one answer (a drive gain became its look-alike, a payload) and took 0.79–0.88x
-      the time. The car's answers with it off are not measured on a whole seed.
+      the time; the first whole car seed with it off (seed 51) named 7 of 12 singles, within the
+      5–7 of 12 of the car seeds before it, with it on.
     alpha, min_shrink, min_gain_floor, complexity_penalty, pair_threshold, pair_top,
     min_pair_gain, unexplained_ratio, unexplained_floor_ratio: decision rules (module docstring).
     complexity_effective: the penalty counts only the parameters that change the predictions
@@ -1577,8 +1578,7 @@ def _whitened(st: dict, box: dict | None = None, tol: float = 0.02, edge_sd: flo
     slow, fast = np.asarray(st["slow"], float), np.asarray(st["fast"], float)
     neu = np.zeros_like(slow)
     if "sd_slow" in st:
-        with np.errstate(over="ignore"):  # sds of parameters without effect are stored as float max
-            sc = np.hypot(np.asarray(st["sd_slow"], float), np.asarray(st["sd_fast"], float))
+        sc = _halves_sd(st["sd_slow"], st["sd_fast"])
     else:  # records written before the sds were stored: z = |slow - fast| / s
         sc = np.abs(slow - fast) / np.maximum(np.asarray(st["z"], float), 1e-300)
     ok = np.isfinite(sc) & (sc > 0)
@@ -1723,6 +1723,13 @@ def window_positions(y, mask, dims, sig, weights: dict) -> np.ndarray:
     return mean @ wv
 
 
+def _halves_sd(sd_slow, sd_fast) -> np.ndarray:
+    """``sqrt(sd_slow² + sd_fast²)`` per parameter, the sd of the halves' difference; inf (no
+    overflow warning) where a parameter without effect has its sd stored as float max."""
+    with np.errstate(over="ignore"):
+        return np.hypot(np.asarray(sd_slow, float), np.asarray(sd_fast, float))
+
+
 def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers: int = 1,
                       split: str = "speed", store=None) -> dict | None:
     """Refit ``fr``'s effect on the slower and the faster half of the training windows ``w`` (the
@@ -1766,8 +1773,7 @@ def _regime_stability(plant, lay, fr: FitResult, w, ds, fcfg, x0n, seed, workers
     out["slow"] = (th[0] + lay.neutral[idx]).tolist()
     out["fast"] = (th[1] + lay.neutral[idx]).tolist()
     out["sd_slow"], out["sd_fast"] = sd[0].tolist(), sd[1].tolist()
-    with np.errstate(over="ignore"):  # sds of parameters without effect are float max: z = 0, no warning
-        out["z"] = (diff / np.maximum(np.hypot(sd[0], sd[1]), 1e-300)).tolist()
+    out["z"] = (diff / np.maximum(_halves_sd(*sd), 1e-300)).tolist()
     out["rel"] = (diff / np.maximum((np.abs(th[0]) + np.abs(th[1])) / 2, 1e-300)).tolist()
     return out
 

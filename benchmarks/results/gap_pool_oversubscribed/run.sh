@@ -20,16 +20,15 @@ run() {  # variant core [env...]
 }
 run A 0 -u PJRT_NPROC & run B 1 PJRT_NPROC=16 & wait
 python - "$OUT" "$CASE" <<'PY'
-import json, sys, numpy as np
-out, case = sys.argv[1:]
+import json, sys
 from ddc import nn
+out, case = sys.argv[1:]
 res = {}
 for v in "AB":
-    f = f"{out}/{v}/cases/{case}/diagnosis/fits_checkpoint.npz"
-    try:
-        res[v] = (nn.load_metadata(f) or {}).get("keys", [])
-    except (FileNotFoundError, OSError):
-        res[v] = []
-res = {v: {"fits": len(k), "keys": k} for v, k in res.items()}
+    try:  # the metadata lists the finished fits' keys
+        keys = (nn.load_metadata(f"{out}/{v}/cases/{case}/diagnosis/fits_checkpoint.npz") or {}).get("keys", [])
+    except OSError:  # no fit finished: no file
+        keys = []
+    res[v] = {"fits": len(keys), "keys": keys}
 print(json.dumps(res))
 PY
