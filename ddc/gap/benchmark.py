@@ -769,7 +769,8 @@ def fitted_primary(eff: Mapping, params: Mapping[str, float]) -> float | None:
     true target's entries are used when present (else all the effect's entries): com_offset -> the
     norm of its x/y/z, ground_friction -> scale × nominal μ, gain -> the entry farthest from 1,
     external_disturbance -> the largest pulse amplitude in magnitude (the label's ``peak`` is
-    ``|A|`` while the pulses carry signs), everything else -> the entry of largest magnitude."""
+    ``|A|`` while the pulses carry signs), on the label's ``dof`` where it names one (a push on a
+    floating base), everything else -> the entry of largest magnitude."""
     name = eff["name"]
     if not params:
         return None
@@ -784,6 +785,11 @@ def fitted_primary(eff: Mapping, params: Mapping[str, float]) -> float | None:
         items = gaps or items
     if name == "external_disturbance":
         items = {k: v for k, v in items.items() if "t_center" not in k and "width" not in k} or items
+        if tgt is not None and "dof" in eff:
+            # a push on one dof of a free joint: its fitted pulses on that dof (``pulse<k>.root:1``), not
+            # the largest of all six, which may be a vertical force the ground takes up (rc_car-51-009)
+            own = {k: v for k, v in items.items() if k.endswith(f".{tgt}:{int(eff['dof'])}]")}
+            items = own or items
     if not items:
         return None
     vals = np.array(list(items.values()), float)

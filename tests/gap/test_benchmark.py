@@ -257,6 +257,16 @@ def test_to_prediction_reads_the_diagnosis_json():
     fit = {"external_disturbance[pulse0.hinge]": -5.86, "external_disturbance[pulse0.t_center]": 2.8,
            "external_disturbance[pulse0.width]": 0.07, "external_disturbance[pulse1.hinge]": 5.81}
     assert B.fitted_primary(push, fit) == pytest.approx(5.86)
+    # a push on a floating base is scored on its own dof: rc_car-51-009's fit put -78 N on the vertical
+    # root:2 (the ground takes it up) and +10.0 N on the pushed root:0; the error is that of the 10.0
+    base = {"name": "external_disturbance", "joint": "root", "dof": 0, "peak": 7.98,
+            "pulses": [{"amplitude": -7.98, "t0": 1.45, "width": 0.37}]}
+    fit = {"external_disturbance[pulse0.root:0]": 10.0, "external_disturbance[pulse0.root:1]": 7.44,
+           "external_disturbance[pulse0.root:2]": -78.4, "external_disturbance[pulse0.spin_rl]": -0.31,
+           "external_disturbance[pulse1.root:0]": -2.0, "external_disturbance[pulse0.t_center]": 1.63}
+    assert B.fitted_primary(base, fit) == pytest.approx(10.0)
+    assert B.fitted_primary(dict(base, dof=1), fit) == pytest.approx(7.44)
+    assert B.fitted_primary({k: v for k, v in base.items() if k != "dof"}, fit) == pytest.approx(78.4)
 
 
 def test_redecide_set_parses_decision_fields():
