@@ -17,6 +17,9 @@
 # another machine (here: other JAX/Python than the device image), carry this machine's logs to the device
 # first (.gapruns/<name>), unpack the tarball over a root that has those same logs and run gap_cases.sh there with GAP_RESUME_ANY_VERSION=1 at the same commit: the finished
 # fits are read (their versions named in each diagnosis' notes) and only the rest are fitted.
+# Speed (benchmarks/results/gap_device_car_speed/): an H200 machine's host core runs the car's programs 1.9-2.5x
+# slower than a core of the 2-core box, with no loss at 16 processes at once; one cold call finishes about 3-6 of
+# a car case's 14 fits. /tmp (so gap_cases.sh's compilation cache) is kept between calls on a warm machine.
 # -> $OUT/cases_<name>.tgz (labels, predictions, diagnoses and checkpoints, no logs), $OUT/timing.tgz, $OUT/*.log
 set -u
 NAME=${1:?run name}
