@@ -38,7 +38,7 @@ from ddc._json import jsonable
 from ddc._paths import ROOT
 
 RESULTS = ROOT / "benchmarks" / "results"
-# the DiagnoseConfig fields the decision reads (ddc.gap.diagnose.decide and its helpers) that can be
+# the DiagnoseConfig fields the decision reads (ddc.gap.decide.decide and its helpers) that can be
 # re-derived without refitting (pair_threshold/pair_top choose which pairs are fitted: not here)
 DECISION_FIELDS = ("alpha", "min_shrink", "min_gain_floor", "complexity_penalty", "complexity_effective",
                    "min_pair_gain", "min_pair_residual_gain", "unexplained_ratio", "unexplained_floor_ratio",

@@ -346,7 +346,7 @@ def write_report(diag, out_dir, *, html: bool = True) -> dict:
             if a.get("numerics_dims") is not None:
                 cols["numerics_dims"] = np.asarray(a["numerics_dims"], float)
             if a.get("train_gap_dims") is not None:
-                # the focused test's coordinate weights come from it (ddc.gap.diagnose.focus_weights)
+                # the focused test's coordinate weights come from it (ddc.gap.decide.focus_weights)
                 cols["train_gap_dims"] = np.asarray(a["train_gap_dims"], float)
             if a.get("dims") is not None:
                 cols["dims"] = np.asarray([str(d) for d in a["dims"]])

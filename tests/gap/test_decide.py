@@ -1,4 +1,4 @@
-"""The pure decision rules of ``ddc.gap.diagnose.decide`` on hand-built candidate entries.
+"""The pure decision rules of ``ddc.gap.decide.decide`` (and the drift test of ``ddc.gap.stability``) on hand-built candidate entries.
 
 Held-out window errors are built so that each rule's statistic sits on a known side of its
 threshold; no model is fitted, so every branch is checked in milliseconds.
@@ -10,8 +10,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from ddc.gap.diagnose import (DiagnoseConfig, _whitened, decide, drifts, far_bound, numerics_drift_hint,
-                               param_joints, residual_ratio)
+from ddc.gap.decide import decide, far_bound, residual_ratio
+from ddc.gap.diagnose import DiagnoseConfig
+from ddc.gap.stability import drifts, numerics_drift_hint, param_joints, whitened
 
 FLOOR = 1.0
 N = 20  # held-out windows: 2^-20 is far below any alpha, so a window-wise improvement is significant
@@ -211,11 +212,11 @@ def test_drift_is_judged_on_the_whitened_norm():
     # the carrying parameter agrees (10 ± 0.1 on both halves); a minor one is at neutral on one
     # half and 0.3 (2.1 sd) on the other: the old per-parameter rule fired (rel 2), the norm does not
     minor = _record([10.0, 0.0], [10.05, 0.3], [0.1, 0.1], [0.1, 0.1])
-    w = _whitened(minor)
+    w = whitened(minor)
     assert w["dof"] == 2 and w["rel"] < 0.05 and not drifts(minor, cfg)
     # the carrying parameter itself moves 10 -> 14 at 0.5 sd per half: chi2 = 32, rel 0.33
     drift = _record([10.0], [14.0], [0.5], [0.5])
-    w = _whitened(drift)
+    w = whitened(drift)
     assert w["chi2"] == pytest.approx(32.0) and w["rel"] == pytest.approx(4 / 12) and drifts(drift, cfg)
     assert not drifts(drift, DiagnoseConfig(stability_alpha=0.0))  # the switch
     assert not drifts(drift, DiagnoseConfig(stability_rel=0.5))
@@ -224,10 +225,10 @@ def test_drift_is_judged_on_the_whitened_norm():
     # deviations are taken from neutral (a gain of 1 is "no effect")
     g = _record([1.5], [1.6], [0.01], [0.01])
     gbox = {"p0": (0.0, 10.0, 1.0)}
-    assert _whitened(g, gbox)["rel"] == pytest.approx(0.1 / 0.55) and not drifts(g, cfg, gbox)
+    assert whitened(g, gbox)["rel"] == pytest.approx(0.1 / 0.55) and not drifts(g, cfg, gbox)
     # records written before the sds were stored fall back on z = |slow - fast| / s
     old = {k: v for k, v in drift.items() if k not in ("sd_slow", "sd_fast")}
-    assert _whitened(old)["chi2"] == pytest.approx(32.0)
+    assert whitened(old)["chi2"] == pytest.approx(32.0)
 
 
 def test_a_drift_in_a_parameter_on_a_numerically_blurred_joint_gets_a_hint():
@@ -301,7 +302,7 @@ def test_drift_ignores_parameters_at_a_box_edge():
     st = _record([-0.05, -0.0752], [0.05, -0.0753], [1e-5, 0.0013], [2e-6, 0.0019])
     assert drifts(st, DiagnoseConfig())  # no box known: the edge parameter decides
     box = {"p0": (-0.05, 0.05, 0.0), "p1": (-0.2, 0.2, 0.0)}
-    w = _whitened(st, box)
+    w = whitened(st, box)
     assert w["dof"] == 1 and w["chi2"] < 1 and not drifts(st, DiagnoseConfig(), box)
     # the carrying parameter moving is still seen
     st2 = dict(st, slow=[-0.05, -0.10], fast=[0.05, -0.05])
@@ -316,13 +317,13 @@ def test_a_well_determined_value_near_the_edge_of_a_wide_box_still_counts():
     st = _record([0.011747, -0.000747], [0.032953, 0.0000591], [0.004573, 0.000775], [0.004286, 0.000521])
     box = {"p0": (-0.01, 1.6046, 0.0), "p1": (-0.01, 0.2160, 0.0)}
     before = DiagnoseConfig(stability_edge_sd=0.0)
-    assert _whitened(st, box, 0.02)["dof"] == 1 and not drifts(st, before, box)
-    w = _whitened(st, box, 0.02, 2.0)
+    assert whitened(st, box, 0.02)["dof"] == 1 and not drifts(st, before, box)
+    w = whitened(st, box, 0.02, 2.0)
     assert w["dof"] == 2 and w["dominant"] == 0 and w["p"] < 0.05 and drifts(st, DiagnoseConfig(), box)
     # the same values 1.5 of their sds from the edge are still at it (the sd is one-sided there)
     st_edge = _record([-0.01 + 1.5 * 0.004573, -0.000747], [0.032953, 0.0000591],
                       [0.004573, 0.000775], [0.004286, 0.000521])
-    assert _whitened(st_edge, box, 0.02, 2.0)["dof"] == 1
+    assert whitened(st_edge, box, 0.02, 2.0)["dof"] == 1
 
 
 def test_saturation_drift_is_measured_from_the_top_of_its_box():
@@ -330,7 +331,7 @@ def test_saturation_drift_is_measured_from_the_top_of_its_box():
     # box's top, else any two limits would look alike next to 1e10
     st = _record([4.0], [7.0], [0.1], [0.1])
     box = {"p0": (1.0, 10.0, 1e10)}
-    w = _whitened(st, box)
+    w = whitened(st, box)
     assert w["rel"] == pytest.approx(3.0 / 4.5) and drifts(st, DiagnoseConfig(), box)
 
 
@@ -436,7 +437,7 @@ def test_position_split_weights_the_joints_that_carry_the_effect_and_splits_by_s
 
     import mujoco
 
-    from ddc.gap.diagnose import position_weights, window_positions
+    from ddc.gap.stability import position_weights, window_positions
 
     mj = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body><joint name="j0"/><geom size=".1"/>
       <body><joint name="j1"/><geom size=".1"/></body></body></worldbody>
@@ -484,7 +485,7 @@ def test_stability_split_follows_the_dofs_that_carry_a_per_dof_effect():
     deviations from neutral), not by the speed of whatever joint moves most."""
     from types import SimpleNamespace
 
-    from ddc.gap.diagnose import stability_weights, window_speeds
+    from ddc.gap.stability import stability_weights, window_speeds
 
     dims = ["qpos:hinge", "qpos:slider", "qvel:hinge", "qvel:slider"]
     lay = SimpleNamespace(slices={"joint_viscous_damping": slice(3, 5), "body_mass": slice(0, 1)},
@@ -547,7 +548,7 @@ FOCUS = DiagnoseConfig(focus_alpha=0.005, min_gain_floor=1.0)
 
 
 def _focus(ed0, train_gap):
-    from ddc.gap.diagnose import focus_weights
+    from ddc.gap.decide import focus_weights
 
     D = ed0.shape[1]
     fl = np.ones(D)
@@ -556,7 +557,7 @@ def _focus(ed0, train_gap):
 
 
 def test_focus_weights_and_errors():
-    from ddc.gap.diagnose import focus_weights, focused_errors
+    from ddc.gap.decide import focus_weights, focused_errors
 
     u = focus_weights([5.0, 2.0, 1.0, np.nan], [1.0, 1.0, 0.5, 1.0], 2.0)
     # (5 - 2) / 1, (2 - 2) / 1 = 0, (2 - 2) / 0.5 = 0, NaN -> 0
@@ -666,7 +667,7 @@ def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warnin
     import warnings
     from types import SimpleNamespace
 
-    D = importlib.import_module("ddc.gap.diagnose")  # the package re-exports a function of that name
+    S = importlib.import_module("ddc.gap.stability")
 
     big = np.finfo(float).max
     halves = {0: ([0.20, 0.0], [0.03, big]), 1: ([0.26, 0.0], [0.04, big])}  # slow, fast: theta, sd
@@ -676,7 +677,7 @@ def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warnin
         th, sd = halves[0 if 0 in windows else 1]
         return SimpleNamespace(theta=np.array(th), sd=np.array(sd))
 
-    monkeypatch.setattr(D, "fit_candidate", fake_fit)
+    monkeypatch.setattr(S, "fit_candidate", fake_fit)
     lay = SimpleNamespace(names=["a", "b"], neutral=np.zeros(2), slices={}, index={})
     fr = SimpleNamespace(name="actuator_gain", effects=("actuator_gain",), idx=np.array([0, 1]),
                          theta=np.array([0.23, 0.0]), sd=np.array([0.02, big]), s=0)
@@ -686,7 +687,7 @@ def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warnin
     ds = SimpleNamespace(dims=["qpos:j", "qvel:j"], sig=np.ones(2))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        rec = D._regime_stability(None, lay, fr, w, ds, None, 0.0, 0)
+        rec = S.regime_stability(None, lay, fr, w, ds, None, 0.0, 0)
     assert rec["z"][1] == 0.0
     assert rec["z"][0] == pytest.approx(0.06 / 0.05)
     assert rec["slow"] == [0.20, 0.0] and rec["fast"] == [0.26, 0.0]

@@ -132,6 +132,7 @@ def test_interrupted_diagnosis_resumes_to_the_same_answer(tmp_path, monkeypatch)
     assert ref.best_effect == "joint_viscous_damping" and "stability" in ref.ranking[0]
 
     D = importlib.import_module("ddc.gap.diagnose")  # the module; ddc.gap.diagnose is also the function
+    S = importlib.import_module("ddc.gap.stability")  # the regime-stability refits call it from there
     real = D.fit_candidate
     calls = []
 
@@ -143,12 +144,15 @@ def test_interrupted_diagnosis_resumes_to_the_same_answer(tmp_path, monkeypatch)
 
     ck = tmp_path / "out" / "fits_checkpoint.npz"
     monkeypatch.setattr(D, "fit_candidate", fit_then_stop)
+    monkeypatch.setattr(S, "fit_candidate", fit_then_stop)
     with pytest.raises(KeyboardInterrupt):
         diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
     assert FitStore(ck, "any").items == {}  # a file with the first fit, whose fingerprint is not "any"
 
     calls.clear()
-    monkeypatch.setattr(D, "fit_candidate", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    spy = lambda *a, **k: calls.append(a[2]) or real(*a, **k)  # noqa: E731
+    monkeypatch.setattr(D, "fit_candidate", spy)
+    monkeypatch.setattr(S, "fit_candidate", spy)
     res = diagnose(PEND, [log], _cfg(**kw), checkpoint=ck)
     assert res.data["timing"]["fits_resumed"] == 1 and any("resumed from checkpoint" in n for n in res.data["notes"])
     assert calls[0] == "armature"  # the finished first fit (viscous damping) was read back, not refitted
@@ -173,13 +177,13 @@ def test_interrupted_diagnosis_resumes_to_the_same_answer(tmp_path, monkeypatch)
 
 
 def test_map_threads_returns_every_item_and_raises_a_fits_error():
-    from ddc.gap.diagnose import _map_threads
+    from ddc.gap._threads import map_threads
 
-    assert _map_threads(lambda x: x * x, [3, 1, 2], 2) == {1: 1, 2: 4, 3: 9}
-    assert _map_threads(lambda x: x * x, [3, 1, 2], 1) == {1: 1, 2: 4, 3: 9}
-    assert _map_threads(lambda x: x * x, [3, 1, 2], 2, first_alone=False) == {1: 1, 2: 4, 3: 9}
+    assert map_threads(lambda x: x * x, [3, 1, 2], 2) == {1: 1, 2: 4, 3: 9}
+    assert map_threads(lambda x: x * x, [3, 1, 2], 1) == {1: 1, 2: 4, 3: 9}
+    assert map_threads(lambda x: x * x, [3, 1, 2], 2, first_alone=False) == {1: 1, 2: 4, 3: 9}
     with pytest.raises(ZeroDivisionError):
-        _map_threads(lambda x: 1 / x, [1, 0, 2], 2)
+        map_threads(lambda x: 1 / x, [1, 0, 2], 2)
 
 
 @pytest.mark.slow

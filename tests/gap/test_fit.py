@@ -199,7 +199,9 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     """Viscous damping fitted to viscous data is the same on slow and fast windows; fitted to
     quadratic drag (τ = −c v|v|, not in the library) it needs a larger coefficient at speed."""
     from ddc.gap import plant as P
-    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts, prior_box
+    from ddc.gap.decide import prior_box
+    from ddc.gap.diagnose import DiagnoseConfig
+    from ddc.gap.stability import drifts, regime_stability
 
     m = mujoco.MjModel.from_xml_path(PEND)
     T = int(DUR / DT)
@@ -209,7 +211,7 @@ def test_regime_stability_separates_a_lookalike_law(tmp_path, law, inj, drift):
     ds, lay, plant, w, scales = _prepare(m, p)
     fr = _fit(lay, plant, w, ds, "joint_viscous_damping", scales)
     x0n = (ds.out_qpos, ds.noise[:1], ds.out_qvel, ds.noise[1:])
-    st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
+    st = regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
     assert st["n_windows"] == [16, 16]
     assert drifts(st, DiagnoseConfig(), prior_box(lay)) == drift, st
     if drift:
@@ -223,7 +225,9 @@ def test_regime_stability_of_a_pair(tmp_path, law, drift):
     is the same on slow and fast windows; fitted to quadratic drag + that bias it drifts, and the
     split follows the damped dof (the bias has no speed channel)."""
     from ddc.gap import plant as P
-    from ddc.gap.diagnose import DiagnoseConfig, _regime_stability, drifts, prior_box, stability_weights
+    from ddc.gap.decide import prior_box
+    from ddc.gap.diagnose import DiagnoseConfig
+    from ddc.gap.stability import drifts, regime_stability, stability_weights
 
     drag = ({"name": "joint_viscous_damping", "joint": "hinge", "damping": 0.3} if law == "viscous"
             else {"name": "quadratic_drag", "joint": "hinge", "coef": 0.15})
@@ -240,7 +244,7 @@ def test_regime_stability_of_a_pair(tmp_path, law, drift):
     fr = fit_candidate(plant, lay, "+".join(effs), effs, idx, w, ds.sig, FitConfig(gradient="fd"), x0_noise=x0n)
     assert fr.theta[_free_idx(lay, "actuator_bias")][0] == pytest.approx(0.2, abs=0.05)
     assert stability_weights(lay, fr, ds.dims) == {"qvel:hinge": 1.0}
-    st = _regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
+    st = regime_stability(plant, lay, fr, w, ds, FitConfig(gradient="fd"), x0n, 0)
     assert st["names"] == [lay.names[i] for i in idx] and st["split_weights"] == {"qvel:hinge": 1.0}
     assert drifts(st, DiagnoseConfig(), prior_box(lay)) == drift, st
     if drift:
