@@ -396,8 +396,8 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     entry and its window errors ``e_bb``, the nominal window errors ``e0``, the noise floor and the
     nominal gap. Sets ``p_value``, ``p_adjusted`` and ``significant`` on the entries and returns
     ``{best_effect, verdict, reason, best, ranked, n_tests, n_pairs, n_family, alternatives, partial}`` (``ranked``: the
-    fitted entries in ranking order). :func:`redecide` feeds it from a written diagnosis, so the
-    decision can be re-derived (another ``alpha``, say) without refitting. ``box``: parameter name
+    fitted entries in ranking order). :func:`ddc.gap.diagnose.redecide` feeds it from a written
+    diagnosis, so the decision can be re-derived (another ``alpha``, say) without refitting. ``box``: parameter name
     -> ``(lo, hi, neutral)`` of the prior (for :func:`far_bound`; without it nothing is at a bound).
     Sets ``residual_ratio`` and ``at_far_bound`` on every fitted entry. ``focus``: the inputs of
     the focused test (:func:`focused_evidence`; entries then carry ``_ed``), or ``None`` (no

@@ -119,8 +119,8 @@ def drift_text(r: dict, cfg: DiagnoseConfig, box: dict | None = None) -> str:
 def whitened(st: dict, box: dict | None = None, tol: float = 0.02, edge_sd: float = 0.0) -> dict:
     """Chi-square and relative norm of a :func:`regime_stability` record (module docstring).
 
-    ``box``: parameter name -> ``(lo, hi, neutral)`` (as for :func:`decide`); deviations are taken
-    from the neutral value clipped into its box (a saturation's +inf is the top of its box). Without
+    ``box``: parameter name -> ``(lo, hi, neutral)`` (as for :func:`ddc.gap.decide.decide`);
+    deviations are taken from the neutral value clipped into its box (a saturation's +inf is the top of its box). Without
     a box for every parameter, neutral is 0 and no edge is known.
     Parameters that either half fitted within ``tol`` of a prior-box edge are left out: a
     Gauss–Newton sd at an active bound is one-sided and can be arbitrarily small (seed-2 cartpole:
@@ -163,7 +163,7 @@ def whitened(st: dict, box: dict | None = None, tol: float = 0.02, edge_sd: floa
 
 def drifts(st: dict, cfg: DiagnoseConfig, box: dict | None = None) -> bool:
     """The regime-stability rule on a :func:`regime_stability` record (module docstring;
-    ``box`` as for :func:`decide`)."""
+    ``box`` as for :func:`ddc.gap.decide.decide`)."""
     if not cfg.stability_alpha > 0:
         return False
     w = whitened(st, box, cfg.bound_tol, cfg.stability_edge_sd)

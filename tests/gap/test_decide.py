@@ -1,4 +1,5 @@
-"""The pure decision rules of ``ddc.gap.decide.decide`` (and the drift test of ``ddc.gap.stability``) on hand-built candidate entries.
+"""The pure decision rules of ``ddc.gap.decide.decide`` (and the drift test of ``ddc.gap.stability``)
+on hand-built candidate entries.
 
 Held-out window errors are built so that each rule's statistic sits on a known side of its
 threshold; no model is fitted, so every branch is checked in milliseconds.
@@ -663,11 +664,10 @@ def test_stability_record_of_a_parameter_without_effect_has_z_zero_and_no_warnin
     its drift z is 0 (no evidence either way), computed without an overflow warning (rc_car-40-004
     printed one per such record), and the parameters with an effect keep
     z = |Δ_slow − Δ_fast| / sqrt(sd_slow² + sd_fast²)."""
-    import importlib
     import warnings
     from types import SimpleNamespace
 
-    S = importlib.import_module("ddc.gap.stability")
+    from ddc.gap import stability as S
 
     big = np.finfo(float).max
     halves = {0: ([0.20, 0.0], [0.03, big]), 1: ([0.26, 0.0], [0.04, big])}  # slow, fast: theta, sd
