@@ -49,6 +49,7 @@ def make_case(name: str, duration: float, seed: int = 0) -> dict:
     """Model path, logs (dicts) and the true value for one case."""
     from ddc.gap import benchmark as B
     from ddc.gap import realdata as R
+    from ddc.gap.cases import _excite
 
     rng = np.random.default_rng(seed)
     if name == "pendulum_coulomb":
@@ -71,7 +72,7 @@ def make_case(name: str, duration: float, seed: int = 0) -> dict:
         dm = 0.2
         plant = P.Plant(xml, [{"name": "body_mass", "body": body, "added_mass": dm}], log_dt=sysm.log_dt)
         N = int(round(duration / sysm.log_dt)) + 1
-        _, ctrl = B._excite(sysm, m, rng, N)
+        _, ctrl = _excite(sysm, m, rng, N)
         run = plant.run(N, np.zeros(m.nq), np.zeros(m.nv), controller=ctrl, rng=rng)
         return {"name": name, "model": str(xml), "logs": [run.log], "param": ("body_mass", body),
                 "true": dm, "init": 0.0, "bounds": (-0.2, 1.0), "log_dt": sysm.log_dt,

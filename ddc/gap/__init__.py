@@ -32,8 +32,11 @@ Command line: ``ddc gap diagnose --model M.xml --log a.npz [--log b.csv] [--map 
 
 Modules: ``logs`` (formats, validation), ``effects`` (library, θ layout, priors), ``simulate``
 (augmented MJX simulator), ``dataset`` (windows, splits), ``localize`` (where), ``fit`` (LM,
-uncertainty, tests), ``blackbox`` (GRU residual model), ``diagnose`` (pipeline, decision rules),
-``report`` (JSON/HTML/plots), ``synth`` (synthetic logs from MuJoCo C), ``cli``.
+uncertainty, tests), ``blackbox`` (GRU residual model), ``diagnose`` (the pipeline), ``decide``
+(the decision rules), ``stability`` (the regime-stability refits), ``checkpoint`` (resumable fits),
+``report`` (JSON/HTML/plots), ``realdata`` (the real pendulum logs), ``synth`` (synthetic logs from
+MuJoCo C), ``cli``; the withheld-effect benchmark: ``plant`` (the higher-fidelity MuJoCo C plant),
+``cases`` (its systems and generated cases), ``scoring`` (its scorer), ``benchmark`` (the runner).
 """
 from ddc.gap.diagnose import DiagnoseConfig, Diagnosis, diagnose, redecide, resolve_model
 from ddc.gap.effects import EFFECT_NAMES, EFFECTS, Effect, Layout, build_layout
