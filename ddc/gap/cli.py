@@ -47,6 +47,9 @@ def _add_diagnose(sub):
     p.add_argument("--numerics-correct", action="store_true",
                    help="take the model timestep's own error (the model at its step against the model at a "
                         "quarter of it, from the logged starts and controls) out of the fitted targets")
+    p.add_argument("--sim-substeps", type=int, default=None, metavar="K",
+                   help="simulate the model at its timestep / K (default 1); for a model whose own step "
+                        "moves its predictions by many noise floors (the report's numerics note)")
     p.add_argument("--simex", action="store_true",
                    help="correct each fit for the noise of its windows' measured initial states (SIMEX, three "
                         "noise draws; about a third more fitting time; off by default)")
@@ -89,6 +92,8 @@ def run_diagnose(args) -> int:
         kw["backlash_scan"] = args.backlash_scan
     if args.numerics_correct:
         kw["numerics_correct"] = True
+    if args.sim_substeps is not None:
+        kw["sim_substeps"] = args.sim_substeps
     if getattr(args, "simex", False):
         kw["simex"] = True
     if getattr(args, "no_adequacy_fallback", False):

@@ -37,6 +37,7 @@ check); both are documented in ``diagnosis.json["decision"]``.
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
 import os
@@ -159,6 +160,11 @@ class DiagnoseConfig:
       is fitted to stand in for the step (the rc_car's 5 ms steering servo, ``docs/gap.md``).
       Localization's one-step pass and the black box keep the logged targets (the black box
       learns the step's error along with the rest). Needs ``numerics_refine >= 2`` (a ValueError otherwise).
+    sim_substeps: the nominal model and every candidate are simulated at ``opt.timestep /
+      sim_substeps`` (1: the model's own step). Where ``where["numerics"]`` shows the model's step
+      alone moving its predictions by many noise floors, every effect is otherwise fitted on top of
+      that error, and can be bent by it (the quadruped at 5 ms, ``docs/gap.md``); a divisor removes
+      the error at the cost of as many more physics steps per fit.
     mapping, resample: passed to ``load_log`` for logs given as paths.
     progress: tqdm progress bars. seed: RNG seed (noise Monte Carlo, GRU init).
     fit_workers: candidate fits run in this many threads at once (0: one per CPU core the
@@ -210,6 +216,7 @@ class DiagnoseConfig:
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
     numerics_correct: bool = False
+    sim_substeps: int = 1
     simex: bool = False
     blackbox: bool = True
     blackbox_steps: int = 800
@@ -237,6 +244,8 @@ class DiagnoseConfig:
         if self.numerics_correct and not (isinstance(self.numerics_refine, int) and self.numerics_refine >= 2):
             raise ValueError(f"config.numerics_correct needs numerics_refine >= 2 (the finer step is the model's "
                              f"divided by it), got {self.numerics_refine!r}")
+        if not (isinstance(self.sim_substeps, int) and self.sim_substeps >= 1):
+            raise ValueError(f"config.sim_substeps={self.sim_substeps!r} must be an int >= 1 (1: the model's own step)")
         if not 0.05 <= self.heldout_fraction <= 0.7:
             raise ValueError(f"config.heldout_fraction={self.heldout_fraction} must be in [0.05, 0.7]")
 
@@ -513,10 +522,17 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     prog = _progress(cfg.progress)
     rng = np.random.default_rng(cfg.seed)
     m, model_desc = resolve_model(model)
+    if cfg.sim_substeps > 1:  # a copy: the caller's MjModel (or a registered env's) keeps its step
+        h0 = float(m.opt.timestep)
+        m = copy.copy(m)
+        m.opt.timestep = h0 / cfg.sim_substeps
     if isinstance(logs, (str, Path, Log)):
         logs = [logs]
     L = [lg if isinstance(lg, Log) else load_log(lg, m, cfg.mapping, resample=cfg.resample) for lg in logs]
     notes = []
+    if cfg.sim_substeps > 1:
+        notes.append(f"simulated at the model's timestep / {cfg.sim_substeps} ({h0:.4g} s -> {m.opt.timestep:.4g} s, "
+                     f"sim_substeps)")
     fp, parts = "", None
     if checkpoint is not None:  # hashing the logs and the ddc source is only needed to match a file
         # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may

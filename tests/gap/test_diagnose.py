@@ -115,6 +115,27 @@ def test_numerics_correction_takes_the_models_own_step_out_of_the_gap(tmp_path, 
         DiagnoseConfig(numerics_correct=True, numerics_refine=0)
 
 
+def test_sim_substeps_simulates_at_a_finer_step_and_leaves_the_callers_model_alone(tmp_path):
+    """The same 'real' pendulum at an eighth of a coarse 10 ms step: simulated at the model's step
+    the gap is many noise floors (the previous test); at ``sim_substeps=8`` the diagnosis runs the
+    plant's own step, so the gap is back at the floor and nothing is named. The caller's MjModel
+    keeps its step."""
+    m = mujoco.MjModel.from_xml_path(PEND)
+    m.opt.timestep = DT
+    T = int(10.0 / DT)
+    lg = simulate_log(m, excitation(T, DT, 1, 1.5, seed=21), DT, substeps=8, qpos_noise=2e-4, qvel_noise=5e-3, seed=1)
+    log = save_npz(tmp_path / "fine.npz", lg["time"], lg["qpos"], lg["ctrl"], ["hinge"], ["motor"], qvel=lg["qvel"])
+    d = diagnose(m, [log], _cfg(effects=("armature", "actuator_gain"), blackbox=False, sim_substeps=8))
+    assert m.opt.timestep == DT
+    assert d.data["where"]["numerics"]["timestep"] == pytest.approx(DT / 8)
+    assert d.data["how_far"]["gap_before_over_floor"] < 2.0, d.summary()
+    assert d.best_effect == "none", d.summary()
+    assert any("timestep / 8" in n for n in d.data["notes"])
+    for bad in (0, 1.5):
+        with pytest.raises(ValueError, match="sim_substeps"):
+            DiagnoseConfig(sim_substeps=bad)
+
+
 def _strip(o):
     """The diagnosis without what legitimately differs between runs: wall times and the notes."""
     if isinstance(o, dict):
