@@ -635,7 +635,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                      f"noise floor in {', '.join(big[:4])}{', ...' if len(big) > 4 else ''} (up to "
                      f"{over.max():.3g}x): part of the gap there is numerical; " +
                      ("it is taken out of the fitted and scored targets to first order (numerics_correct)"
-                      if D_num is not None else "a smaller timestep removes it, or numerics_correct=True"))
+                      if D_num is not None else "a smaller step removes it (sim_substeps=2 or more, --sim-substeps), "
+                                                "or, to first order, numerics_correct=True"))
 
     # ---- fit candidates
     fcfg = FitConfig(max_iter=cfg.max_iter, gradient=cfg.gradient, refine_starts=cfg.refine_starts)

@@ -79,8 +79,8 @@ def numerics_drift_hint(r: dict | None, cfg: DiagnoseConfig, box: dict | None, f
         return None
     return (f"the drift of {r['effect']} is largest in {name}, which acts on {', '.join(joints)}, where the nominal "
             f"model's own timestep moves the predictions by more than the noise floor ({', '.join(hit)}): the "
-            f"drift may be the step's error, not a missing law; diagnose again with numerics_correct=True "
-            f"(--numerics-correct) or a smaller timestep")
+            f"drift may be the step's error, not a missing law; diagnose again at a smaller step (sim_substeps=2 "
+            f"or more, --sim-substeps) or with numerics_correct=True (--numerics-correct)")
 
 
 def param_joints(m: mujoco.MjModel, names) -> dict:
