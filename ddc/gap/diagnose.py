@@ -522,17 +522,16 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     prog = _progress(cfg.progress)
     rng = np.random.default_rng(cfg.seed)
     m, model_desc = resolve_model(model)
+    notes = []
     if cfg.sim_substeps > 1:  # a copy: the caller's MjModel (or a registered env's) keeps its step
         h0 = float(m.opt.timestep)
         m = copy.copy(m)
         m.opt.timestep = h0 / cfg.sim_substeps
+        notes.append(f"simulated at the model's timestep / {cfg.sim_substeps} ({h0:.4g} s -> {m.opt.timestep:.4g} s, "
+                     f"sim_substeps)")
     if isinstance(logs, (str, Path, Log)):
         logs = [logs]
     L = [lg if isinstance(lg, Log) else load_log(lg, m, cfg.mapping, resample=cfg.resample) for lg in logs]
-    notes = []
-    if cfg.sim_substeps > 1:
-        notes.append(f"simulated at the model's timestep / {cfg.sim_substeps} ({h0:.4g} s -> {m.opt.timestep:.4g} s, "
-                     f"sim_substeps)")
     fp, parts = "", None
     if checkpoint is not None:  # hashing the logs and the ddc source is only needed to match a file
         # the host's name and the commit do not change a fit (the ddc source is hashed), the libraries may
