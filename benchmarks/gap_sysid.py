@@ -40,7 +40,6 @@ import mujoco
 import numpy as np
 
 from ddc._json import jsonable
-from ddc._paths import ASSETS
 from ddc.gap import plant as P
 
 

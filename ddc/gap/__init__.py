@@ -20,7 +20,7 @@ gap_after, shrink, shrink_ci, p_value, p_adjusted, significant, shrink_per_dim, 
 is named it is ``ranking[0]``; parameter names are ``"effect[target]"``, see
 ``ddc.gap.effects.Layout.names``), ``explainable_fraction``, ``blackbox``, ``where`` (``dims``:
 per-dimension one-step/open-loop NRMSE by horizon; ``time``: windows, flagged, events;
-``regimes``; ``joints``/``bodies``/``actuators``), ``how_far`` (held-out gap before/after the best
+``regimes``; ``joints``/``bodies``/``actuators``; ``shape``: each joint's implied force against its speed), ``how_far`` (held-out gap before/after the best
 effect and best pair, per dimension, noise floor), ``splits``, ``logs``, ``notes`` (everything
 done to the data), ``config``, ``priors``, ``timing``, ``versions``.
 
@@ -33,7 +33,7 @@ Command line: ``ddc gap diagnose --model M.xml --log a.npz [--log b.csv] [--map 
 Modules: ``logs`` (formats, validation), ``effects`` (library, θ layout, priors), ``simulate``
 (augmented MJX simulator), ``dataset`` (windows, splits), ``localize`` (where), ``fit`` (LM,
 uncertainty, tests), ``blackbox`` (GRU residual model), ``diagnose`` (the pipeline), ``decide``
-(the decision rules), ``stability`` (the regime-stability refits), ``checkpoint`` (resumable fits),
+(the decision rules), ``stability`` (the regime-stability refits), ``shape`` (the law-shape check), ``checkpoint`` (resumable fits),
 ``report`` (JSON/HTML/plots), ``realdata`` (the real pendulum logs), ``synth`` (synthetic logs from
 MuJoCo C), ``cli``; the withheld-effect benchmark: ``plant`` (the higher-fidelity MuJoCo C plant),
 ``cases`` (its systems and generated cases), ``scoring`` (its scorer), ``benchmark`` (the runner).

@@ -454,7 +454,6 @@ def _spot_controller(m: mujoco.MjModel, rng: np.random.Generator, N: int, dt: fl
     log rate on *measured* states, fed with piecewise-constant random velocity commands (new one every
     2 s). The logged ``ctrl`` is what the nominal MJCF consumes: the 12 joint torques held over the
     sample, then the env's pseudo-actuator inputs (command filter / integrator rates, no force)."""
-    env = _spot_env(str(SYSTEMS["spot"].xml()))
     T = N * dt
     n_seg = max(1, int(np.ceil(T / 2.0)))
     cmds = np.stack([[rng.uniform(-0.3, 0.8), rng.uniform(-0.2, 0.2), rng.uniform(-0.4, 0.4)] for _ in range(n_seg)])

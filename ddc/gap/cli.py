@@ -50,6 +50,9 @@ def _add_diagnose(sub):
     p.add_argument("--sim-substeps", type=int, default=None, metavar="K",
                    help="simulate the model at its timestep / K (default 1); for a model whose own step "
                         "moves its predictions by many noise floors (the report's numerics note)")
+    p.add_argument("--shape-z", type=float, default=None, metavar="Z",
+                   help="a viscous-damping answer whose joint's implied force grows as v|v| at Z standard "
+                        "errors is 'unexplained' (a quadratic drag's look-alike; default 6, 0 turns it off)")
     p.add_argument("--simex", action="store_true",
                    help="correct each fit for the noise of its windows' measured initial states (SIMEX, three "
                         "noise draws; about a third more fitting time; off by default)")
@@ -94,6 +97,8 @@ def run_diagnose(args) -> int:
         kw["numerics_correct"] = True
     if args.sim_substeps is not None:
         kw["sim_substeps"] = args.sim_substeps
+    if args.shape_z is not None:
+        kw["shape_z"] = args.shape_z
     if getattr(args, "simex", False):
         kw["simex"] = True
     if getattr(args, "no_adequacy_fallback", False):

@@ -43,6 +43,9 @@ Decision rules (all documented in ``diagnosis.json["decision"]``)
   shrink (or nothing physical is significant), or when nothing is significant although the gap is
   above ``unexplained_floor_ratio`` noise floors.
 * Regime stability: see ``ddc.gap.stability``.
+* Law shape: see ``ddc.gap.shape``. A viscous-damping answer whose carrying joint's implied force
+  grows as :math:`\dot q|\dot q|` (a dissipative quadratic term at ``shape_z`` standard errors) is
+  ``"unexplained"``: the look-alike of a quadratic drag. Checked after the stability rule.
 * Adequacy: a candidate's ``residual_ratio`` is its median held-out window error over the noise
   floor (1: explained down to the noise). When the best single leaves more than
   ``adequacy_ratio`` (5) noise floors, pairs are tried even above ``pair_threshold``, and a pair
@@ -134,6 +137,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ddc.gap.fit import INERT_WARNING, maxt_pvalues, signflip_pvalue
+from ddc.gap.shape import SHAPE_CHECKED, shape_mismatch
 from ddc.gap.stability import drift_text, drifted, drifts
 
 if TYPE_CHECKING:  # annotations only: diagnose imports this module
@@ -206,7 +210,11 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
                       f"deviation from neutral is a drift (parameters within {cfg.bound_tol} of a box edge and "
                       f"{cfg.stability_edge_sd:g} of their sds of it left out): "
                       f"{'answer unexplained' if cfg.stability_decides else 'a caution in the reason'}"
-                      if cfg.stability_alpha > 0 else "off")}
+                      if cfg.stability_alpha > 0 else "off"),
+        "shape": (f"a {' or '.join(SHAPE_CHECKED)} answer is 'unexplained' when a joint carrying >= "
+                  f"{cfg.shape_min_weight:g} of its parameters' z^2 has, in its nominal implied force regressed on "
+                  f"[1, s, s|s|, tanh(s/0.05)] of its speed, a quadratic term z <= -{cfg.shape_z:g} carrying >= "
+                  f"{cfg.shape_min_share:g} of the speed-dependent force" if cfg.shape_z > 0 else "off")}
 
 
 def prior_box(lay) -> dict:
@@ -387,7 +395,7 @@ def focused_evidence(singles, focus: dict, cfg: DiagnoseConfig) -> tuple[dict | 
 
 
 def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: DiagnoseConfig,
-           box: dict | None = None, focus: dict | None = None) -> dict:
+           box: dict | None = None, focus: dict | None = None, shape: dict | None = None) -> dict:
     """Significance of every candidate and the verdict (rules in the module docstring).
 
     Pure in its inputs: candidate entries (``effect, shrink, gap_before, gap_after, score`` and
@@ -401,7 +409,9 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     -> ``(lo, hi, neutral)`` of the prior (for :func:`far_bound`; without it nothing is at a bound).
     Sets ``residual_ratio`` and ``at_far_bound`` on every fitted entry. ``focus``: the inputs of
     the focused test (:func:`focused_evidence`; entries then carry ``_ed``), or ``None`` (no
-    focused test); the returned ``focus`` summarizes it (``None`` when it did not run).
+    focused test); the returned ``focus`` summarizes it (``None`` when it did not run). ``shape``:
+    ``where["shape"]`` (:func:`ddc.gap.shape.force_shape`), or ``None`` (no shape check); the
+    returned ``shape`` is the mismatch that made the answer "unexplained", else ``None``.
     """
     box = box or {}
     for r in singles + pairs:
@@ -499,6 +509,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     loc_note = (f"; {', '.join(loc_all)} each explain the held-out windows above {cfg.localized_ratio:g}x the noise "
                 f"floor, so those windows do not single one out" if len(loc_all) > 1 else "")
     partial = None
+    mismatch = None
     if best is None and not (bb and bb["significant"]):
         if gap0 > cfg.unexplained_floor_ratio * floor:
             best_effect = "unexplained"
@@ -529,6 +540,12 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
         best_effect = "unexplained"
         reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {drift_text(best, cfg, box)}: "
                   f"the gap follows a law the library lacks")
+    elif (mismatch := shape_mismatch(best, shape, cfg, box)) is not None:
+        best_effect = "unexplained"
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but the implied force on "
+                  f"{mismatch['joint']} grows as v|v| (quadratic term z = {mismatch['z_quadratic']:.3g}, "
+                  f"{mismatch['quadratic_share']:.0%} of its speed-dependent force): a velocity law the library "
+                  f"lacks (a quadratic drag?), not a viscous damping")
     else:
         best_effect = best["effect"]
         if best is loc:
@@ -581,7 +598,7 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
     verdict = best_effect if best_effect in ("none", "unexplained") else "explained"
     return {"best_effect": best_effect, "verdict": verdict, "reason": reason, "best": best, "ranked": ranked,
             "n_tests": n_tests, "n_pairs": n_pairs, "n_family": len(fam), "alternatives": alternatives,
-            "partial": partial, "focus": focus_info, "adequacy_fallback": fallback}
+            "partial": partial, "focus": focus_info, "adequacy_fallback": fallback, "shape": mismatch}
 
 
 def _rr(r: dict) -> float:

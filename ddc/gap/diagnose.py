@@ -63,6 +63,7 @@ from ddc.gap.fit import (FitConfig, FitResult, fit_candidate, initial_points, si
                          window_errors_per_dim)
 from ddc.gap.localize import detect_events, host_pass, localize, one_step
 from ddc.gap.logs import Log, load_log
+from ddc.gap.shape import force_shape
 from ddc.gap.simulate import Plant, discretization_error, discretization_offsets, discretization_sums
 from ddc.gap.stability import numerics_drift_hint, param_joints, regime_stability
 
@@ -145,6 +146,12 @@ class DiagnoseConfig:
     stability_position: also refit a joint or actuator effect on the windows of low and of high
       position of the joints that carry it (module docstring); a drift there counts as one
       between the speed halves. False: the speed split alone (the rule before).
+    shape_z, shape_min_weight, shape_min_share: the law-shape check (:mod:`ddc.gap.shape`): a
+      viscous-damping answer is ``"unexplained"`` when a joint carrying at least ``shape_min_weight``
+      of its fit's whitened deviation has a nominal implied force with a dissipative quadratic
+      speed term at ``shape_z`` standard errors that carries at least ``shape_min_share`` of the
+      speed-dependent force (a quadratic drag's look-alike); ``where["shape"]`` has every measured
+      joint's regression whatever the setting. ``shape_z = 0`` turns the check off.
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
@@ -212,6 +219,9 @@ class DiagnoseConfig:
     stability_edge_sd: float = 2.0
     stability_position: bool = True
     stability_pairs: bool = True
+    shape_z: float = 6.0
+    shape_min_weight: float = 0.2
+    shape_min_share: float = 0.5
     focus_alpha: float = 0.005
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
@@ -246,6 +256,9 @@ class DiagnoseConfig:
                              f"divided by it), got {self.numerics_refine!r}")
         if not (isinstance(self.sim_substeps, int) and self.sim_substeps >= 1):
             raise ValueError(f"config.sim_substeps={self.sim_substeps!r} must be an int >= 1 (1: the model's own step)")
+        if not (self.shape_z >= 0 and 0 <= self.shape_min_weight <= 1 and 0 <= self.shape_min_share <= 1):
+            raise ValueError(f"config.shape_z={self.shape_z!r} must be >= 0 (0: off), shape_min_weight="
+                             f"{self.shape_min_weight!r} and shape_min_share={self.shape_min_share!r} in [0, 1]")
         if not 0.05 <= self.heldout_fraction <= 0.7:
             raise ValueError(f"config.heldout_fraction={self.heldout_fraction} must be in [0.05, 0.7]")
 
@@ -587,6 +600,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
         notes.append(power_note)
         warnings.warn(power_note, stacklevel=2)
     where = localize(m, ds, onestep, host, err2_all, w_all.mask, events)
+    where["shape"] = force_shape(m, ds, host["tau"])
     timing["localize_s"] = time.time() - t
 
     # ---- windows for fitting and scoring
@@ -739,7 +753,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     box = prior_box(lay)
     focus = focus_inputs(*window_errors_per_dim(err2_0, w_ho.mask), floor_dims, numerics_dims, train_gap_dims,
                          ds.dims, cfg.focus_min_ratio, numerics_corrected=cfg.numerics_correct)
-    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
+    dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus, where["shape"])
     t = time.time()
     b0 = dec["best"]
     if (cfg.stability_alpha > 0 and b0 is not None and ("+" not in b0["effect"] or cfg.stability_pairs)
@@ -751,7 +765,7 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
                                    split="position", store=store)
             if st is not None:
                 b0["stability_position"] = st
-        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus)
+        dec = decide(singles, pairs, bb, e0, e_bb if bb else None, floor, gap0, cfg, box, focus, where["shape"])
     timing["stability_s"] = time.time() - t
     if D_num is None:  # with numerics_correct the note's advice is already taken (the step's error, to first order)
         b_st = dec["best"]
@@ -792,7 +806,8 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
 
     decision = {"best_effect": best_effect, "reason": reason, "alpha": cfg.alpha, "n_tests": n_tests,
                 "alternatives": dec["alternatives"], "partial": dec["partial"], "focus": dec["focus"],
-                "adequacy_fallback": dec["adequacy_fallback"], "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
+                "adequacy_fallback": dec["adequacy_fallback"], "shape": dec["shape"],
+                "rules": decision_rules(cfg, n_fam, n_tests, n_pairs)}
     splits = {"rule": "consecutive windows form time blocks; whole blocks are held out (evenly spread); blocks "
                       "with events alternate held-out/train", "window_steps": ds.W, "window_s": ds.W * ds.dt,
               "stride_steps": ds.W, "heldout_fraction_requested": cfg.heldout_fraction,
@@ -892,7 +907,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     e_bb = np.asarray(z["e_after:blackbox"], float) if (bb and "e_after:blackbox" in z.files) else None
     hf = data["how_far"]
     dec = decide(singles, pairs, bb if e_bb is not None else None, np.asarray(z["e_before"], float), e_bb,
-                 hf["noise_floor"], hf["gap_before"], cfg, box, focus)
+                 hf["noise_floor"], hf["gap_before"], cfg, box, focus, (data.get("where") or {}).get("shape"))
     for r in fitted:
         r.pop("_e", None)
         r.pop("_ed", None)
@@ -905,6 +920,7 @@ def redecide(diag_dir, config: DiagnoseConfig | None = None, **overrides) -> dic
     data["decision"] = dict(data.get("decision") or {}, best_effect=dec["best_effect"], reason=dec["reason"],
                             alpha=cfg.alpha, n_tests=dec["n_tests"], redecided=True, alternatives=dec["alternatives"],
                             partial=dec["partial"], focus=dec["focus"], adequacy_fallback=dec["adequacy_fallback"],
+                            shape=dec["shape"],
                             rules=decision_rules(cfg, dec["n_family"], dec["n_tests"], dec["n_pairs"]))
     if isinstance(data.get("how_far"), dict):
         data["how_far"]["best_residual_over_floor"] = dec["best"]["residual_ratio"] if dec["best"] else None
@@ -930,7 +946,7 @@ def _signature(m, ds, onestep_nom, onestep_eff):
     out = []
     res = np.zeros(m.nv)
     for li in range(len(ds.logs)):
-        Q, V, U = ds.qpos[li], ds.qvel[li], ds.ctrl[li]
+        Q = ds.qpos[li]
         T = Q.shape[0]
         te = np.zeros((T - 1, m.nv))
         for t in range(T - 1):

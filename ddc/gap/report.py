@@ -285,6 +285,16 @@ def _html(diag, pngs) -> str:
                 rows.append(["(all)", f"{key}:{sub}", f"{s['share']:.1%}", f"{s['energy_ratio']:.3g}", ""])
     parts.append("<h3>in regime</h3>" + _table(rows, ["joint", "regime", "time share", "energy / mean",
                                                        "mean implied force"]))
+    shp = (w.get("shape") or {}).get("joints") or {}
+    if shp:
+        rows = [[e(jn), f"{r['n']}", f"{r['speed_rms']:.3g}"] + [f"{r['z'][k]:+.2f}" for k in ("offset", "linear",
+                                                                                                "quadratic", "sign")]
+                + [f"{r['quadratic_share']:.2f}"] for jn, r in shp.items()]
+        parts.append("<h3>law shape of the implied force</h3><p>each joint's implied force regressed on a constant, "
+                     "its speed s, s|s| and tanh(s/0.05) (z = coefficient / Newey-West standard error; "
+                     "a quadratic drag shows as a large negative quadratic z)</p>"
+                     + _table(rows, ["joint", "samples", "speed rms", "z const", "z linear", "z quadratic",
+                                     "z sign", "quadratic share"]))
     if "signature.png" in pngs:
         parts.append("<h2>Residual signature of the winning effect</h2>" + _img(pngs, "signature.png"))
     parts.append("<h2>Splits</h2>" + _table([[e(b["log"]), f"{b['t_start']:.2f}–{b['t_end']:.2f}", b["split"],

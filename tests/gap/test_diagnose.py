@@ -333,9 +333,10 @@ def test_cli_options_reach_the_config(tmp_path, monkeypatch):
     a = _log(tmp_path, "a", dur=2.0, seed=5)
     base = ["diagnose", "--model", PEND, "--log", str(a), "--out", str(tmp_path / "o"), "--quiet"]
     assert main(base) == 2
-    assert main(base + ["--no-adequacy-fallback", "--numerics-correct", "--simex"]) == 2
+    assert main(base + ["--no-adequacy-fallback", "--numerics-correct", "--simex", "--shape-z", "0"]) == 2
     assert seen[0].adequacy_fallback and not seen[0].numerics_correct and not seen[0].simex
     assert not seen[1].adequacy_fallback and seen[1].numerics_correct and seen[1].simex
+    assert seen[0].shape_z == 6.0 and seen[1].shape_z == 0.0
 
 
 def test_cli_writes_json_and_html(tmp_path):
@@ -353,7 +354,11 @@ def test_cli_writes_json_and_html(tmp_path):
     for r in data["ranking"]:
         for k in ("effect", "params", "params_ci", "gap_before", "gap_after", "shrink"):
             assert k in r
-    assert {"dims", "horizon_steps", "time", "regimes", "joints"} <= set(data["where"])
+    assert {"dims", "horizon_steps", "time", "regimes", "joints", "shape"} <= set(data["where"])
+    # a true viscous damping: the hinge's implied force is linear in its speed, not quadratic, so the
+    # shape check leaves the answer alone
+    sh = data["where"]["shape"]["joints"]["hinge"]
+    assert sh["z"]["linear"] < -5 and sh["z"]["quadratic"] > -3 and data["decision"]["shape"] is None
     assert len(data["logs"]) == 2 and {b["split"] for b in data["splits"]["blocks"]} == {"train", "heldout"}
     assert data["best_effect"] == "joint_viscous_damping"
     assert data["logs"][0]["velocity_filter"] is None
@@ -362,7 +367,7 @@ def test_cli_writes_json_and_html(tmp_path):
     assert any("Savitzky-Golay" in n for n in data["notes"])
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "joint_viscous_damping" in html
-    assert "timestep error / noise floor" in html
+    assert "timestep error / noise floor" in html and "law shape of the implied force" in html
     assert (out / "horizon.png").stat().st_size > 1000 and (out / "ranking.png").exists()
     # the per-window held-out errors reproduce the family-adjusted p-values of the decision
     from ddc.gap.fit import maxt_pvalues
