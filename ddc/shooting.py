@@ -551,7 +551,6 @@ def solve_many(problem: Problem, U0: Array, config: ShootingConfig = ShootingCon
       :class:`ShootingResult` with a leading axis ``B`` on every field.
     """
     axes = _axes_spec(in_axes)
-    ax = dict(axes)
     leaves_b = []
     for n, a in axes:
         if a is None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ddc.gap.logs import Log, model_joint_info, noise_std
+from ddc.gap.logs import model_joint_info, noise_std
 from ddc.gap.simulate import Windows, make_windows
 
 __all__ = ["Dataset", "build_dataset", "assign_split"]

@@ -261,7 +261,6 @@ def build_layout(m: mujoco.MjModel, scales: dict, measured_joints, *, event_wind
     add("actuator_gain", act_names, ["1"] * nu, [1.0] * nu, [0.3] * nu, [3.0] * nu)
     tau_max = float(min(max(0.05, 6 * dt), 0.25))
     add("actuator_delay", ["all"], ["s"], [0.0], [0.0], [tau_max])
-    frange = m.actuator_forcerange
     add("actuator_saturation", act_names, ["N" if False else "N·m|N"] * nu, [BIG_FORCE] * nu,
         [float(0.05 * fmax[a]) for a in range(nu)], [float(fmax[a]) for a in range(nu)])
     add("actuator_bias", act_names, ["N·m|N"] * nu, [0.0] * nu, [float(-0.5 * fmax[a]) for a in range(nu)],
