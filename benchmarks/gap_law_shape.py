@@ -130,7 +130,7 @@ def shape_of_case(row: dict, work: Path) -> dict:
     box = {n: (lo, hi, neutral.get(n, 0.0)) for n, (lo, hi) in (diag.get("priors") or {}).items()}
     entry = next(r for r in diag["ranking"] if r["effect"] == diag["best_effect"])
     mis = shape_mismatch(entry, shape, DiagnoseConfig(), box)
-    carrying = carrying_joints(entry, box, DiagnoseConfig().shape_min_weight)
+    carrying = carrying_joints(entry, box, 0.0)  # every joint of the answer, with its weight
     return {"folder": row["folder"], "case_id": row["case_id"], "kind": row["label"]["kind"],
             "truth": [e["name"] for e in row["label"]["effects"]], "answer": diag["best_effect"],
             "sim_substeps": cfg.sim_substeps, "label_match": same_label(new_label, row["label"]),
@@ -149,9 +149,13 @@ def collect(out: Path) -> dict:
             "quadratic_drag": {"n": len(drag), "flipped": sum(r["mismatch"] is not None for r in drag)},
             "other_truth": {"n": len(other), "flipped": sum(r["mismatch"] is not None for r in other)}}
     (out / "summary.json").write_text(json.dumps(summ, indent=1))
-    lines = ["| case | truth | K | carrying joint: z_quadratic (share) | flipped |", "|---|---|---|---|---|"]
+    lines = ["| case | truth | K | joint (weight): force z_quadratic (share) / power z_cubic (share), weight >= 0.05 | "
+             "flipped |", "|---|---|---|---|---|"]
     for r in sorted(ok, key=lambda r: (r["truth"] != ["quadratic_drag"], r["case_id"])):
-        zs = ", ".join(f"{j}: {s['z']['quadratic']:.2f} ({s['quadratic_share']:.2f})" for j, s in r["shape"].items() if s)
+        zs = ", ".join(f"{j} ({r['carrying'][j]:.2f}): {s['z']['quadratic']:.2f} ({s['quadratic_share']:.2f}) / "
+                       f"{s['power']['z']['cubic']:.2f} ({s['power']['cubic_share']:.2f})"
+                       for j, s in sorted(r["shape"].items(), key=lambda t: -r["carrying"][t[0]])
+                       if s and r["carrying"][j] >= 0.05)
         lines.append(f"| {r['case_id']} | {'+'.join(r['truth']) or 'none'} | {r['sim_substeps']} | {zs} | "
                      f"{'**yes**' if r['mismatch'] else ''} |")
     (out / "table.md").write_text("\n".join(lines) + "\n")

@@ -52,7 +52,7 @@ def _add_diagnose(sub):
                         "moves its predictions by many noise floors (the report's numerics note)")
     p.add_argument("--shape-z", type=float, default=None, metavar="Z",
                    help="a viscous-damping answer whose joint's implied force grows as v|v| at Z standard "
-                        "errors is 'unexplained' (a quadratic drag's look-alike; default 6, 0 turns it off)")
+                        "errors is 'unexplained' (a quadratic drag's look-alike; default 5, 0 turns it off)")
     p.add_argument("--simex", action="store_true",
                    help="correct each fit for the noise of its windows' measured initial states (SIMEX, three "
                         "noise draws; about a third more fitting time; off by default)")

@@ -214,7 +214,9 @@ def decision_rules(cfg: DiagnoseConfig, n_family: int, n_tests: int, n_pairs: in
         "shape": (f"a {' or '.join(SHAPE_CHECKED)} answer is 'unexplained' when a joint carrying >= "
                   f"{cfg.shape_min_weight:g} of its parameters' z^2 has, in its nominal implied force regressed on "
                   f"[1, s, s|s|, tanh(s/0.05)] of its speed, a quadratic term z <= -{cfg.shape_z:g} carrying >= "
-                  f"{cfg.shape_min_share:g} of the speed-dependent force" if cfg.shape_z > 0 else "off")}
+                  f"{cfg.shape_min_share:g} of the speed-dependent force, or the unmodelled power regressed on "
+                  f"[1, s^2, |s|^3] a cubic term z <= -{cfg.shape_z:g} carrying >= {cfg.shape_power_share:g} of it"
+                  if cfg.shape_z > 0 else "off")}
 
 
 def prior_box(lay) -> dict:
@@ -542,10 +544,11 @@ def decide(singles, pairs, bb, e0, e_bb, floor: float, gap0: float, cfg: Diagnos
                   f"the gap follows a law the library lacks")
     elif (mismatch := shape_mismatch(best, shape, cfg, box)) is not None:
         best_effect = "unexplained"
-        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but the implied force on "
-                  f"{mismatch['joint']} grows as v|v| (quadratic term z = {mismatch['z_quadratic']:.3g}, "
-                  f"{mismatch['quadratic_share']:.0%} of its speed-dependent force): a velocity law the library "
-                  f"lacks (a quadratic drag?), not a viscous damping")
+        what = ("the implied force on {j} grows as v|v| (quadratic term" if mismatch["statistic"] == "force" else
+                "the unmodelled power grows as |v|^3 of {j} (cubic term").format(j=mismatch["joint"])
+        reason = (f"{best['effect']} reduces the held-out gap by {best['shrink']:.1%}, but {what} z = "
+                  f"{mismatch['z']:.3g}, {mismatch['share']:.0%} of the speed-dependent part): a velocity law the "
+                  f"library lacks (a quadratic drag?), not a viscous damping")
     else:
         best_effect = best["effect"]
         if best is loc:

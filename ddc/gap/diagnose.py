@@ -146,12 +146,14 @@ class DiagnoseConfig:
     stability_position: also refit a joint or actuator effect on the windows of low and of high
       position of the joints that carry it (module docstring); a drift there counts as one
       between the speed halves. False: the speed split alone (the rule before).
-    shape_z, shape_min_weight, shape_min_share: the law-shape check (:mod:`ddc.gap.shape`): a
-      viscous-damping answer is ``"unexplained"`` when a joint carrying at least ``shape_min_weight``
-      of its fit's whitened deviation has a nominal implied force with a dissipative quadratic
-      speed term at ``shape_z`` standard errors that carries at least ``shape_min_share`` of the
-      speed-dependent force (a quadratic drag's look-alike); ``where["shape"]`` has every measured
-      joint's regression whatever the setting. ``shape_z = 0`` turns the check off.
+    shape_z, shape_min_weight, shape_min_share, shape_power_share: the law-shape check
+      (:mod:`ddc.gap.shape`): a viscous-damping answer is ``"unexplained"`` when a joint carrying at
+      least ``shape_min_weight`` of its fit's whitened deviation has a nominal implied force with a
+      dissipative quadratic speed term at ``shape_z`` standard errors that carries at least
+      ``shape_min_share`` of the speed-dependent force, or an unmodelled power with a dissipative
+      cubic term at ``shape_z`` that carries at least ``shape_power_share`` of it (a quadratic drag's
+      look-alike); ``where["shape"]`` has every measured joint's regressions whatever the setting.
+      ``shape_z = 0`` turns the check off.
     focus_alpha, focus_min_ratio: the focused test (module docstring): coordinates whose
       training-split nominal error exceeds ``focus_min_ratio`` of their noise floor are weighted by
       the excess; the test runs at ``focus_alpha`` only when the verdict would otherwise be
@@ -219,9 +221,10 @@ class DiagnoseConfig:
     stability_edge_sd: float = 2.0
     stability_position: bool = True
     stability_pairs: bool = True
-    shape_z: float = 6.0
-    shape_min_weight: float = 0.2
+    shape_z: float = 5.0
+    shape_min_weight: float = 0.05
     shape_min_share: float = 0.5
+    shape_power_share: float = 0.75
     focus_alpha: float = 0.005
     focus_min_ratio: float = 2.0
     numerics_refine: int = 4
@@ -256,9 +259,11 @@ class DiagnoseConfig:
                              f"divided by it), got {self.numerics_refine!r}")
         if not (isinstance(self.sim_substeps, int) and self.sim_substeps >= 1):
             raise ValueError(f"config.sim_substeps={self.sim_substeps!r} must be an int >= 1 (1: the model's own step)")
-        if not (self.shape_z >= 0 and 0 <= self.shape_min_weight <= 1 and 0 <= self.shape_min_share <= 1):
+        if not (self.shape_z >= 0 and all(0 <= x <= 1 for x in (self.shape_min_weight, self.shape_min_share,
+                                                                  self.shape_power_share))):
             raise ValueError(f"config.shape_z={self.shape_z!r} must be >= 0 (0: off), shape_min_weight="
-                             f"{self.shape_min_weight!r} and shape_min_share={self.shape_min_share!r} in [0, 1]")
+                             f"{self.shape_min_weight!r}, shape_min_share={self.shape_min_share!r} and "
+                             f"shape_power_share={self.shape_power_share!r} in [0, 1]")
         if not 0.05 <= self.heldout_fraction <= 0.7:
             raise ValueError(f"config.heldout_fraction={self.heldout_fraction} must be in [0.05, 0.7]")
 

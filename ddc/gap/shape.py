@@ -1,4 +1,4 @@
-r"""Law shape: how the nominal model's implied missing force on a joint depends on the joint's speed.
+r"""Law shape: how the nominal model's implied missing force (and power) depends on a joint's speed.
 
 A named per-dof velocity law (viscous damping :math:`-b\,\dot q`) can be the look-alike of a law the
 library lacks: a quadratic drag :math:`-c\,\dot q|\dot q|` fitted as damping removes most of the
@@ -29,22 +29,35 @@ are correlated over a stride or a swing. ``z_k = β_k / se_k``; ``quadratic_shar
 :math:`|\beta_2|\,\mathrm{rms}(s|s|) / (|\beta_1|\,\mathrm{rms}(s) + |\beta_2|\,\mathrm{rms}(s|s|))`,
 how much of the speed-dependent force the quadratic term carries (1: all of it).
 
+A wheel on the ground (the RC car's) has no such power: its own one-step force is the contact's,
+and a drag on its axle shows in the chassis instead. So the *unmodelled power* of all measured dofs,
+:math:`P_t = \sum_d \tau_{t,d}\,\bar v_{t,d}` [W], in which contact forces that do no work drop
+out, is also regressed on the joint's speed,
+
+.. math:: P_t \approx \gamma_0 + \gamma_1 s_t^2 + \gamma_2 |s_t|^3
+
+(a viscous damping dissipates :math:`b\dot q^2`, a quadratic drag :math:`c|\dot q|^3`), with
+``cubic_share`` :math:`|\gamma_2|\,\mathrm{rms}(|s|^3) / (|\gamma_1|\,\mathrm{rms}(s^2) +
+|\gamma_2|\,\mathrm{rms}(|s|^3))`.
+
 The decision (:func:`ddc.gap.decide.decide`, ``DiagnoseConfig.shape_z``): an answer of
 :data:`SHAPE_CHECKED` is ``"unexplained"`` when a joint that carries at least ``shape_min_weight``
 of its fitted parameters' whitened deviation from neutral (their :math:`z^2` share, as the stability
-split weighs joints) has a *dissipative* quadratic term, :math:`z_2 \le -` ``shape_z``, that
-carries at least ``shape_min_share`` of the speed-dependent force. The sign matters: a Coulomb
-friction's step, seen through the regressor's smoothing, gives a positive quadratic term
-(spot-39-011, spot-53-014: +4.7 and +13 on the rubbing knee).
+split weighs joints) has a *dissipative* quadratic force term, :math:`z_2 \le -` ``shape_z``, that
+carries at least ``shape_min_share`` of the speed-dependent force, or a dissipative cubic power
+term at :math:`-` ``shape_z`` that carries at least ``shape_power_share`` of the speed-dependent
+power. The sign matters: a Coulomb friction's step, seen through the regressor's smoothing, gives a
+positive quadratic force term (spot-39-011, spot-53-014: +5.8 and +7.4 on the rubbing knee). The
+higher power share matters too: a Coulomb friction on one of spot's knees dissipates :math:`f|\dot q|`
+in step with the gait, so the power correlates with every leg's speed (cubic terms down to −13.9 on
+other joints, with shares of at most 0.44).
 
-Measured (``benchmarks/results/gap_law_shape/``): over the 131 stored viscous-damping answers of the
-benchmark (119 true dampings, 11 drags) the check changes none; the true dampings' carrying joints
-have :math:`z_2` from −2.46 to +1.81. On the quadruped the hip's quadratic drags give −13 to −21
-(seeds 39 and 53, at either step), and at ``sim_substeps=2``, where the three of seed 53 were named
-damping, it makes all three "unexplained" (in-sample). Over every dof of the locally stored gap-free,
-damping and Coulomb cases of all five systems the most negative :math:`z_2` was −4.27. On the RC
-car the wheels' one-step force is dominated by the ground contact and the test has no power (its
-dragged wheels gave −0.94 to +0.23): the check changes nothing there.
+Measured (``benchmarks/results/gap_law_shape/``, in-sample: the thresholds were set there): over
+the 131 stored viscous-damping answers of the benchmark, none of the 119 true dampings changes (the
+lowest force and power :math:`z` of their joints: −2.46 and −2.73), and 5 of the 7 car drags named
+damping become "unexplained" through the power on the dragged wheel (−5.7 to −14.1). The
+quadruped's hip drags give a force :math:`z` of −13 to −21 at either step, and the three named
+damping at ``sim_substeps=2`` become "unexplained".
 """
 from __future__ import annotations
 
@@ -59,6 +72,7 @@ __all__ = ["SHAPE_CHECKED", "force_shape", "shape_mismatch", "carrying_joints"]
 SHAPE_CHECKED = ("joint_viscous_damping",)
 
 _TERMS = ("offset", "linear", "quadratic", "sign")
+_POWER_TERMS = ("offset", "square", "cubic")
 
 
 def _hac_ols(X: np.ndarray, y: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]:
@@ -83,42 +97,58 @@ def _gap(lg) -> int:
     return 2
 
 
+def _samples(ds, taus, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per usable sample (all logs stacked): the implied force ``[n, nv]`` and the gap-averaged velocity
+    ``[n, nv]`` (module docstring); unmeasured velocities are NaN."""
+    F, VB = [], []
+    for li, lg in enumerate(ds.logs):
+        V = np.asarray(ds.qvel[li], float)
+        g = _gap(lg)
+        t = np.arange(g + k, V.shape[0] - 1 - (g + k + 1))
+        if t.size == 0:
+            continue
+        vb = np.mean([V[t - g - a] for a in range(k)] + [V[t + 1 + g + a] for a in range(k)], axis=0)
+        vb[:, ~np.asarray(ds.meas_v[li], bool)] = np.nan
+        F.append(np.asarray(taus[li], float)[t])
+        VB.append(vb)
+    if not F:
+        return np.zeros((0, 0)), np.zeros((0, 0))
+    return np.concatenate(F), np.concatenate(VB)
+
+
+def _share(b_own: float, f_own: np.ndarray, b_other: float, f_other: np.ndarray) -> float:
+    a, c = abs(b_own) * math.sqrt(float(np.mean(f_own ** 2))), abs(b_other) * math.sqrt(float(np.mean(f_other ** 2)))
+    return float(a / max(a + c, 1e-300))
+
+
 def force_shape(m: mujoco.MjModel, ds, taus, *, hac_lag_s: float = 0.25, k: int = 3, min_samples: int = 200) -> dict:
-    """Shape regression of the implied force per measured hinge/slide joint (module docstring).
+    """Shape regressions of the implied force and of the unmodelled power per measured hinge/slide
+    joint (module docstring).
 
     Args:
       m: the model; ds: the :class:`~ddc.gap.dataset.Dataset`; taus: per log ``[T-1, nv]`` implied forces
       (``host_pass(...)["tau"]``); hac_lag_s: the Newey–West lag window [s]; k: velocities averaged on each
       side; min_samples: fewer usable samples give no entry.
 
-    Returns ``{"joints": {joint: {"coef": {term: N·m or N}, "z": {term: z}, "quadratic_share", "n",
-    "speed_rms"}}, "rule": str, "hac_lag_s"}``; a joint is absent when its velocity is not measured in
-    every log or it has fewer than ``min_samples`` samples.
+    Returns ``{"joints": {joint: {"coef": {term: N·m or N}, "z": {term: z}, "quadratic_share", "power":
+    {"coef": {"offset", "square", "cubic"} (W), "z", "cubic_share"}, "n", "speed_rms"}}, "rule", "hac_lag_s"}``;
+    a joint is absent when its velocity is not measured in every log or it has fewer than
+    ``min_samples`` samples.
     """
     lag = max(1, int(round(hac_lag_s / ds.dt)))
+    F, VB = _samples(ds, taus, k)
     out = {}
+    if F.size == 0:
+        return {"joints": out, "hac_lag_s": float(hac_lag_s), "rule": ""}
+    # the unmodelled power over the measured dofs: contact forces that do no work drop out of it
+    P = np.nansum(F * VB, axis=1)
     for j in range(m.njnt):
         if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
             continue
         dof = int(m.jnt_dofadr[j])
-        if not all(bool(mv[dof]) for mv in ds.meas_v):
-            continue
-        R, VB = [], []
-        for li, lg in enumerate(ds.logs):
-            V = np.asarray(ds.qvel[li][:, dof], float)
-            g = _gap(lg)
-            T = V.shape[0]
-            t = np.arange(g + k, T - 1 - (g + k + 1))
-            if t.size == 0:
-                continue
-            vb = np.mean([V[t - g - a] for a in range(k)] + [V[t + 1 + g + a] for a in range(k)], axis=0)
-            R.append(np.asarray(taus[li], float)[t, dof])
-            VB.append(vb)
-        if not R:
-            continue
-        r, v = np.concatenate(R), np.concatenate(VB)
-        ok = np.isfinite(r) & np.isfinite(v)
-        r, v = r[ok], v[ok]
+        r, v, p = F[:, dof], VB[:, dof], P
+        ok = np.isfinite(r) & np.isfinite(v) & np.isfinite(p)
+        r, v, p = r[ok], v[ok], p[ok]
         vrms = float(np.sqrt(np.mean(v ** 2))) if v.size else 0.0
         if r.size < min_samples or not vrms > 0:
             continue
@@ -127,14 +157,19 @@ def force_shape(m: mujoco.MjModel, ds, taus, *, hac_lag_s: float = 0.25, k: int 
         X = np.stack([np.ones_like(s), s, q, np.tanh(s / 0.05)], axis=1)
         b, se = _hac_ols(X, r, lag)
         z = b / np.maximum(se, 1e-300)
-        fq = abs(b[2]) * math.sqrt(float(np.mean(q ** 2)))
-        fl = abs(b[1]) * math.sqrt(float(np.mean(s ** 2)))
+        s2, s3 = s * s, np.abs(s) ** 3
+        bp, sep = _hac_ols(np.stack([np.ones_like(s), s2, s3], axis=1), p, lag)
+        zp = bp / np.maximum(sep, 1e-300)
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
         out[name] = {"coef": dict(zip(_TERMS, map(float, b))), "z": dict(zip(_TERMS, map(float, z))),
-                     "quadratic_share": float(fq / max(fq + fl, 1e-300)), "n": int(r.size), "speed_rms": vrms}
+                     "quadratic_share": _share(b[2], q, b[1], s),
+                     "power": {"coef": dict(zip(_POWER_TERMS, map(float, bp))), "z": dict(zip(_POWER_TERMS, map(float, zp))),
+                               "cubic_share": _share(bp[2], s3, bp[1], s2)},
+                     "n": int(r.size), "speed_rms": vrms}
     return {"joints": out, "hac_lag_s": float(hac_lag_s),
-            "rule": "tau_j ~ b0 + b1 s + b2 s|s| + b3 tanh(s/0.05), s the joint's logged velocity averaged outside "
-                    "a gap around t (no shared noise with tau_t) over its RMS; Newey-West z per term"}
+            "rule": "force: tau_j ~ b0 + b1 s + b2 s|s| + b3 tanh(s/0.05); power: sum_d tau_d vbar_d ~ c0 + c1 s^2 + "
+                    "c2 |s|^3; s the joint's logged velocity averaged outside a gap around t (no shared noise with "
+                    "tau_t) over its RMS; Newey-West z per term"}
 
 
 def carrying_joints(r: dict, box: dict | None, min_weight: float) -> dict:
@@ -157,8 +192,9 @@ def carrying_joints(r: dict, box: dict | None, min_weight: float) -> dict:
 
 
 def shape_mismatch(r: dict | None, shape: dict | None, cfg, box: dict | None = None) -> dict | None:
-    """The shape check on the answer ``r`` (module docstring): ``{joint, z_quadratic, quadratic_share,
-    weight}`` of the first carrying joint whose implied force has a dissipative quadratic term, else None.
+    """The shape check on the answer ``r`` (module docstring): ``{joint, statistic ("force" | "power"), z,
+    share, weight}`` of the first carrying joint whose implied force has a dissipative quadratic term, or
+    whose unmodelled power a dissipative cubic one, else None.
     Off when ``cfg.shape_z <= 0``, for effects outside :data:`SHAPE_CHECKED`, and without a shape record."""
     if r is None or not shape or not cfg.shape_z > 0 or r.get("effect") not in SHAPE_CHECKED:
         return None
@@ -166,7 +202,13 @@ def shape_mismatch(r: dict | None, shape: dict | None, cfg, box: dict | None = N
     carrying = carrying_joints(r, box, cfg.shape_min_weight)
     for joint, w in sorted(carrying.items(), key=lambda t: -t[1]):
         s = joints.get(joint)
-        if s and s["z"]["quadratic"] <= -cfg.shape_z and s["quadratic_share"] >= cfg.shape_min_share:
-            return {"joint": joint, "z_quadratic": s["z"]["quadratic"], "quadratic_share": s["quadratic_share"],
+        if not s:
+            continue
+        if s["z"]["quadratic"] <= -cfg.shape_z and s["quadratic_share"] >= cfg.shape_min_share:
+            return {"joint": joint, "statistic": "force", "z": s["z"]["quadratic"], "share": s["quadratic_share"],
+                    "weight": w}
+        pw = s.get("power")
+        if pw and pw["z"]["cubic"] <= -cfg.shape_z and pw["cubic_share"] >= cfg.shape_power_share:
+            return {"joint": joint, "statistic": "power", "z": pw["z"]["cubic"], "share": pw["cubic_share"],
                     "weight": w}
     return None

@@ -336,7 +336,7 @@ def test_cli_options_reach_the_config(tmp_path, monkeypatch):
     assert main(base + ["--no-adequacy-fallback", "--numerics-correct", "--simex", "--shape-z", "0"]) == 2
     assert seen[0].adequacy_fallback and not seen[0].numerics_correct and not seen[0].simex
     assert not seen[1].adequacy_fallback and seen[1].numerics_correct and seen[1].simex
-    assert seen[0].shape_z == 6.0 and seen[1].shape_z == 0.0
+    assert seen[0].shape_z == 5.0 and seen[1].shape_z == 0.0
 
 
 def test_cli_writes_json_and_html(tmp_path):

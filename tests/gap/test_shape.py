@@ -50,6 +50,10 @@ def test_a_quadratic_drag_shows_as_a_dissipative_quadratic_term(shapes):
     # the coefficient in N·m per unit of (v / rms v)², the drag's c·rms(v)²
     vrms = s["speed_rms"]
     assert s["coef"]["quadratic"] == pytest.approx(-1.0 * vrms ** 2, rel=0.1)
+    # the power it dissipates, -c |v|^3 [W], is cubic in the speed, not square
+    pw = s["power"]
+    assert pw["z"]["cubic"] < -20 and abs(pw["z"]["square"]) < 4 and pw["cubic_share"] > 0.8
+    assert pw["coef"]["cubic"] == pytest.approx(-1.0 * vrms ** 3, rel=0.15)
 
 
 def test_a_viscous_damping_has_no_quadratic_term(shapes):
@@ -57,6 +61,8 @@ def test_a_viscous_damping_has_no_quadratic_term(shapes):
     assert s["z"]["linear"] < -20
     assert abs(s["z"]["quadratic"]) < 4 and s["quadratic_share"] < 0.2
     assert s["coef"]["linear"] == pytest.approx(-1.0 * s["speed_rms"], rel=0.1)
+    pw = s["power"]  # -b v^2 [W]
+    assert pw["z"]["square"] < -20 and abs(pw["z"]["cubic"]) < 4 and pw["cubic_share"] < 0.2
 
 
 def test_the_regressor_shares_no_noise_with_the_implied_force(shapes):
@@ -64,9 +70,10 @@ def test_the_regressor_shares_no_noise_with_the_implied_force(shapes):
     # logged velocity at t carries -n_t of it, so regressing on V_t itself shows an apparent damping
     # of -M sd_n^2 / (dt var V), strong on a slow joint; the regressor outside the gap shows nothing
     s = shapes["none"]["joints"]["hinge"]
-    assert all(abs(z) < 4 for z in s["z"].values())
+    assert all(abs(z) < 4 for z in [*s["z"].values(), *s["power"]["z"].values()])
     slow = one_dof(lambda v: 0.0, noise=0.03, drive=0.1)
-    assert all(abs(z) < 4 for z in force_shape(*slow)["joints"]["hinge"]["z"].values())
+    s = force_shape(*slow)["joints"]["hinge"]
+    assert all(abs(z) < 4 for z in [*s["z"].values(), *s["power"]["z"].values()])
     m, ds, taus = slow
     V, tau = ds.qvel[0][:-1, 0], taus[0][:, 0]
     slope = np.polyfit(V, tau, 1)[0]
@@ -87,7 +94,7 @@ def test_shape_check_reads_the_joints_that_carry_the_answer(shapes):
                        {"joint_viscous_damping[hinge]": 0.001, "joint_viscous_damping[other]": 0.001})
     assert carrying_joints(on_hinge, BOX, 0.2) == {"hinge": pytest.approx(1.0)}
     mis = shape_mismatch(on_hinge, shapes["drag"], cfg, BOX)
-    assert mis["joint"] == "hinge" and mis["z_quadratic"] < -cfg.shape_z
+    assert mis["joint"] == "hinge" and mis["statistic"] == "force" and mis["z"] < -cfg.shape_z
     assert shape_mismatch(on_hinge, shapes["damping"], cfg, BOX) is None
     # the fit sits on another joint: the hinge's drag is not this answer's business
     elsewhere = _answer({"joint_viscous_damping[hinge]": 0.0, "joint_viscous_damping[other]": 0.05},
@@ -103,6 +110,7 @@ def test_an_anti_dissipative_quadratic_term_is_not_a_drag(shapes):
     flipped = {"joints": {"hinge": dict(shapes["drag"]["joints"]["hinge"])}}
     s = flipped["joints"]["hinge"]
     s["z"] = dict(s["z"], quadratic=-s["z"]["quadratic"])
+    s["power"] = dict(s["power"], z=dict(s["power"]["z"], cubic=-s["power"]["z"]["cubic"]))
     on_hinge = _answer({"joint_viscous_damping[hinge]": 0.05}, {"joint_viscous_damping[hinge]": 0.001})
     assert shape_mismatch(on_hinge, flipped, DiagnoseConfig(), BOX) is None
 
@@ -130,3 +138,13 @@ def test_shape_settings_are_validated():
         DiagnoseConfig(shape_z=-1.0)
     with pytest.raises(ValueError, match="shape_min_share"):
         DiagnoseConfig(shape_min_share=1.5)
+
+
+def test_the_power_statistic_decides_where_the_force_has_no_power(shapes):
+    # a wheel on the ground: its own one-step force is the contact's, but the power the drag takes
+    # out of the whole system is cubic in the wheel's speed
+    s = dict(shapes["damping"]["joints"]["hinge"])
+    s["power"] = shapes["drag"]["joints"]["hinge"]["power"]
+    on_hinge = _answer({"joint_viscous_damping[hinge]": 0.05}, {"joint_viscous_damping[hinge]": 0.001})
+    mis = shape_mismatch(on_hinge, {"joints": {"hinge": s}}, DiagnoseConfig(), BOX)
+    assert mis["statistic"] == "power" and mis["z"] < -20
