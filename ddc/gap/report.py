@@ -289,12 +289,16 @@ def _html(diag, pngs) -> str:
     if shp:
         rows = [[e(jn), f"{r['n']}", f"{r['speed_rms']:.3g}"] + [f"{r['z'][k]:+.2f}" for k in ("offset", "linear",
                                                                                                 "quadratic", "sign")]
-                + [f"{r['quadratic_share']:.2f}"] for jn, r in shp.items()]
+                + [f"{r['quadratic_share']:.2f}"]
+                + ([f"{r['power']['z']['square']:+.2f}", f"{r['power']['z']['cubic']:+.2f}",
+                    f"{r['power']['cubic_share']:.2f}"] if r.get("power") else ["", "", ""]) for jn, r in shp.items()]
         parts.append("<h3>law shape of the implied force</h3><p>each joint's implied force regressed on a constant, "
-                     "its speed s, s|s| and tanh(s/0.05) (z = coefficient / Newey-West standard error; "
-                     "a quadratic drag shows as a large negative quadratic z)</p>"
+                     "its speed s, s|s| and tanh(s/0.05), and the unmodelled power of all measured dofs on a "
+                     "constant, s² and |s|³ (z = coefficient / Newey-West standard error; a quadratic drag shows "
+                     "as a large negative quadratic force z or cubic power z, a viscous damping as a negative "
+                     "linear force z and square power z)</p>"
                      + _table(rows, ["joint", "samples", "speed rms", "z const", "z linear", "z quadratic",
-                                     "z sign", "quadratic share"]))
+                                     "z sign", "quadratic share", "power z s²", "power z |s|³", "cubic share"]))
     if "signature.png" in pngs:
         parts.append("<h2>Residual signature of the winning effect</h2>" + _img(pngs, "signature.png"))
     parts.append("<h2>Splits</h2>" + _table([[e(b["log"]), f"{b['t_start']:.2f}–{b['t_end']:.2f}", b["split"],
