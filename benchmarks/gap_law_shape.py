@@ -14,7 +14,6 @@ Usage: python -m benchmarks.gap_law_shape --out DIR [--results 'benchmarks/resul
 from __future__ import annotations
 
 import argparse
-import copy
 import glob
 import json
 import sys
@@ -24,6 +23,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+
+def _row(folder: str, lab: dict, diag: dict) -> dict:
+    return {"folder": folder, "case_id": lab["case_id"], "system": lab["system"], "seed": lab["seed"],
+            "index": lab["index"], "label": lab, "diagnosis": diag}
 
 
 def stored_answers(pattern: str, effects) -> list[dict]:
@@ -45,11 +49,7 @@ def stored_answers(pattern: str, effects) -> list[dict]:
             for mem in tz.getmembers():
                 parts = Path(mem.name).parts
                 if mem.name.endswith("diagnosis.json") and len(parts) >= 3 and parts[-3] in want:
-                    cid = parts[-3]
-                    diag = json.load(tz.extractfile(mem))
-                    lab = labels[cid]
-                    rows.append({"folder": f.name, "case_id": cid, "system": lab["system"], "seed": lab["seed"],
-                                 "index": lab["index"], "label": lab, "diagnosis": diag})
+                    rows.append(_row(f.name, labels[parts[-3]], json.load(tz.extractfile(mem))))
     return rows
 
 
@@ -66,9 +66,7 @@ def run_answers(pattern: str, effects) -> list[dict]:
             diag = json.loads(dj.read_text())
             cid = dj.parts[-3]
             if diag.get("best_effect") in effects and cid in labels:
-                lab = labels[cid]
-                rows.append({"folder": str(f), "case_id": cid, "system": lab["system"], "seed": lab["seed"],
-                             "index": lab["index"], "label": lab, "diagnosis": diag})
+                rows.append(_row(str(f), labels[cid], diag))
     return rows
 
 
@@ -95,7 +93,7 @@ def shape_of_case(row: dict, work: Path) -> dict:
     jax.config.update("jax_enable_x64", True)
     from ddc.gap.cases import generate_case, plan
     from ddc.gap.dataset import build_dataset
-    from ddc.gap.diagnose import DiagnoseConfig, _estimate_unmeasured, get_plant, resolve_model
+    from ddc.gap.diagnose import DiagnoseConfig, _estimate_unmeasured, at_substeps, get_plant, resolve_model
     from ddc.gap.effects import build_layout
     from ddc.gap.localize import host_pass, one_step
     from ddc.gap.logs import load_log, load_mapping
@@ -112,9 +110,7 @@ def shape_of_case(row: dict, work: Path) -> dict:
     c = {k: v for k, v in (diag.get("config") or {}).items() if k in known and k not in ("mapping", "effects")}
     cfg = DiagnoseConfig(**c)
     m, _ = resolve_model(case["model"])
-    if cfg.sim_substeps > 1:
-        m = copy.copy(m)
-        m.opt.timestep = m.opt.timestep / cfg.sim_substeps
+    m = at_substeps(m, cfg.sim_substeps)
     mp = load_mapping(case["mapping"]) if case.get("mapping") else None
     L = [load_log(case_dir / Path(p).name, m, mp) for p in case["logs"]]
     ds = build_dataset(m, L, window_s=cfg.window_s, blocks_per_log=cfg.blocks_per_log)

@@ -330,6 +330,16 @@ def resolve_model(model) -> tuple[mujoco.MjModel, str]:
 _PLANTS: dict = {}
 
 
+def at_substeps(m: mujoco.MjModel, k: int) -> mujoco.MjModel:
+    """``m`` at ``opt.timestep / k`` (``DiagnoseConfig.sim_substeps``); a copy for ``k > 1``, so the
+    caller's MjModel (or a registered env's) keeps its step; ``m`` itself for ``k == 1``."""
+    if k <= 1:
+        return m
+    m = copy.copy(m)
+    m.opt.timestep = float(m.opt.timestep) / k
+    return m
+
+
 def _model_key(m: mujoco.MjModel) -> str:
     h = hashlib.sha1()
     for f in ("body_mass", "body_inertia", "body_ipos", "body_pos", "dof_damping", "dof_armature", "dof_frictionloss",
@@ -541,10 +551,9 @@ def diagnose(model, logs: Sequence, config: DiagnoseConfig | None = None, *, out
     rng = np.random.default_rng(cfg.seed)
     m, model_desc = resolve_model(model)
     notes = []
-    if cfg.sim_substeps > 1:  # a copy: the caller's MjModel (or a registered env's) keeps its step
+    if cfg.sim_substeps > 1:
         h0 = float(m.opt.timestep)
-        m = copy.copy(m)
-        m.opt.timestep = h0 / cfg.sim_substeps
+        m = at_substeps(m, cfg.sim_substeps)
         notes.append(f"simulated at the model's timestep / {cfg.sim_substeps} ({h0:.4g} s -> {m.opt.timestep:.4g} s, "
                      f"sim_substeps)")
     if isinstance(logs, (str, Path, Log)):

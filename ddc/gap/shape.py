@@ -132,8 +132,8 @@ def force_shape(m: mujoco.MjModel, ds, taus, *, hac_lag_s: float = 0.25, k: int 
 
     Returns ``{"joints": {joint: {"coef": {term: N·m or N}, "z": {term: z}, "quadratic_share", "power":
     {"coef": {"offset", "square", "cubic"} (W), "z", "cubic_share"}, "n", "speed_rms"}}, "rule", "hac_lag_s"}``;
-    a joint is absent when its velocity is not measured in every log or it has fewer than
-    ``min_samples`` samples.
+    a joint's regressions use the samples of the logs that measure its velocity (the power sums the
+    measured dofs of each sample); a joint is absent with fewer than ``min_samples`` such samples.
     """
     lag = max(1, int(round(hac_lag_s / ds.dt)))
     F, VB = _samples(ds, taus, k)
